@@ -1,0 +1,104 @@
+"""``swarm-sim``: the headless world that stands in for the lab's robots, mocap and source."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+
+from sim.runtime import SimNode
+from sim.world import World
+from swarm_agent import __version__
+from swarm_agent.config import NOISE_VARIANTS, Case, MissionFile, load_mission, replace
+from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.logs import LEVELS, setup_logging
+from swarm_agent.protocol import Keys
+from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
+
+log = logging.getLogger("sim")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarm-sim",
+        description=(
+            "Simulate e-puck2 robots and an acoustic source on the lab's key expressions: "
+            "poses as the mocap bridge publishes them, raw microphone packets as the e-puck "
+            "bridge does; obey wheel commands; supervise the mission."
+        ),
+    )
+    parser.add_argument("--config", metavar="FILE", help="mission file (TOML)")
+    parser.add_argument("--case", metavar="NAME", help="case of the mission file to run (default: first)")
+    parser.add_argument("--robots", type=int, help="number of robots (overrides the file)")
+    parser.add_argument("--seed", type=int, help="world seed (overrides the file)")
+    parser.add_argument("--noise", choices=NOISE_VARIANTS, help="noise variant (overrides the file)")
+    parser.add_argument("--clock", choices=("lockstep", "realtime"), help="overrides sim.clock")
+    parser.add_argument("--speedup", type=float, help="real-time factor for --clock realtime")
+    parser.add_argument("--summary", metavar="FILE", type=Path, help="write the outcome as JSON")
+    parser.add_argument("--log-level", choices=LEVELS, default="info")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def resolve(args: argparse.Namespace) -> tuple[MissionFile, Case, int, int]:
+    """Apply the command-line overrides to the mission file; returns (mission, case, robots, seed)."""
+    mission = load_mission(args.config) if args.config else MissionFile()
+    if args.case:
+        case = mission.case(args.case)
+    elif mission.cases:
+        case = mission.cases[0]
+    else:
+        case = Case(name="default", start=(0.0, 0.0), source=mission.source.position)
+    robots = args.robots if args.robots is not None else case.robots or mission.mission.robots
+    if not 1 <= robots <= 64:
+        raise ConfigError("--robots", "must be between 1 and 64")
+    sim = mission.sim
+    if args.clock:
+        sim = replace(sim, clock=args.clock)  # type: ignore[arg-type]
+    if args.speedup is not None:
+        if args.speedup <= 0:
+            raise ConfigError("--speedup", "must be positive")
+        sim = replace(sim, speedup=args.speedup)  # type: ignore[arg-type]
+    source = mission.source
+    if args.noise:
+        source = replace(source, noise=args.noise)  # type: ignore[arg-type]
+    mission = replace(mission, sim=sim, source=source)
+    seed = mission.mission.seed if args.seed is None else args.seed
+    return mission, case, robots, seed
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.log_level, "sim")
+    try:
+        mission, case, robots, seed = resolve(args)
+        keys = Keys(args.namespace or DEFAULT_NAMESPACE)
+        conf = zenoh_config(args)
+    except (SwarmSearchError, ValueError) as error:
+        print(f"swarm-sim: error: {error}", file=sys.stderr)
+        return 2
+    world = World(mission, case, robots=robots, seed=seed)
+    node = SimNode(
+        world,
+        mission,
+        keys,
+        lockstep=mission.sim.clock == "lockstep",
+        summary_path=args.summary,
+        case_name=case.name,
+    )
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        log.info("%s: stopping every robot and ending the mission", signal.Signals(signum).name)
+        node.stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    return node.run(conf)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

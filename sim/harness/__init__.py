@@ -1,0 +1,1 @@
+"""swarm-mission: the multi-process, Docker-free mission harness."""

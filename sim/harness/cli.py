@@ -1,0 +1,162 @@
+"""``swarm-mission``: run missions as real OS processes over Zenoh, with no Docker."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from sim.harness.plotting import plot_trajectories
+from sim.harness.report import format_markdown, format_table, summarise
+from sim.harness.runner import RunSpec, run_mission
+from swarm_agent import __version__
+from swarm_agent.algorithms import registry
+from swarm_agent.config import NOISE_VARIANTS, Case, MissionFile, load_mission
+from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.logs import LEVELS, setup_logging
+
+log = logging.getLogger("swarm_mission")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarm-mission",
+        description="Run search missions headless: one swarm-sim and one swarm-agent process per robot.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    run = commands.add_parser(
+        "run",
+        help="run every case of a mission file, N times each",
+        description=(
+            "Run every case of CONFIG (or those named with --case) --runs times. Writes "
+            "DIR/results.json, DIR/results.md, one trajectory PNG per run and every "
+            "process's log under DIR/runs/."
+        ),
+    )
+    run.add_argument("config", type=Path, help="mission file (TOML)")
+    run.add_argument("--runs", type=int, help="runs per case (default: mission.runs)")
+    run.add_argument("--seed", type=int, help="seed of the first run; run i uses seed + i")
+    run.add_argument("--out", type=Path, help="output directory (default: runs/NAME-TIME)")
+    run.add_argument("--algorithm", help="search algorithm (default: mission.algorithm)")
+    run.add_argument("--robots", type=int, help="robots per mission (default: the file's)")
+    run.add_argument("--noise", choices=NOISE_VARIANTS, help="noise variant (default: the file's)")
+    run.add_argument("--case", action="append", default=[], help="run only this case (repeatable)")
+    run.add_argument("--clock", choices=("lockstep", "realtime"), help="override sim.clock")
+    run.add_argument("--namespace", help="Zenoh namespace (default: a fresh one per run)")
+    run.add_argument("--log-level", choices=LEVELS, default="info")
+    return parser
+
+
+def _cases(mission: MissionFile, names: list[str]) -> list[Case]:
+    if names:
+        return [mission.case(name) for name in names]
+    if mission.cases:
+        return list(mission.cases)
+    return [Case(name="default", start=(0.0, 0.0), source=mission.source.position)]
+
+
+def _check(args: argparse.Namespace, mission: MissionFile) -> tuple[str, int, str, int]:
+    algorithm = args.algorithm or mission.mission.algorithm
+    known = registry.available()
+    if algorithm not in known:
+        raise ConfigError("--algorithm", f"unknown algorithm {algorithm!r}; installed: {', '.join(sorted(known))}")
+    runs = mission.mission.runs if args.runs is None else args.runs
+    if runs < 1:
+        raise ConfigError("--runs", "must be 1 or more")
+    if args.robots is not None and not 1 <= args.robots <= 64:
+        raise ConfigError("--robots", "must be between 1 and 64")
+    noise = args.noise or mission.source.noise
+    seed = mission.mission.seed if args.seed is None else args.seed
+    return algorithm, runs, noise, seed
+
+
+def run_command(args: argparse.Namespace) -> int:
+    mission = load_mission(args.config)
+    algorithm, runs, noise, seed = _check(args, mission)
+    cases = _cases(mission, args.case)
+    out = args.out or Path("runs") / f"{mission.mission.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        log.warning("%s: stopping the current run and every process", signal.Signals(signum).name)
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    results: list[dict[str, Any]] = []
+    total = len(cases) * runs
+    log.info("%d runs: %s x %d, algorithm %s, noise %s -> %s", total,
+             ", ".join(c.name for c in cases), runs, algorithm, noise, out)  # fmt: skip
+    for case in cases:
+        for index in range(runs):
+            if stop.is_set():
+                break
+            spec = RunSpec(
+                config=args.config.resolve(),
+                case=case.name,
+                run=index,
+                seed=seed + index,
+                algorithm=algorithm,
+                robots=args.robots or case.robots or mission.mission.robots,
+                noise=noise,
+                time_limit_s=mission.mission.time_limit_s,
+                clock=args.clock,
+                namespace=args.namespace,
+            )
+            outcome = run_mission(spec, out, stop)
+            result = outcome.result
+            if outcome.summary:
+                png = plot_trajectories(outcome.summary, result, mission, Path(result["dir"]) / "trajectories.png")
+                result["plot"] = str(png)
+            results.append(result)
+            _write_results(out, results)
+            log.info(
+                "[%d/%d] %s run %d: %s in %.1f s (ideal %.1f s), %d collisions, wall %.1f s",
+                len(results), total, case.name, index, result["outcome"],
+                result["mission_time_s"], result["ideal_time_s"], result["collisions"],
+                result["wall_time_s"],
+            )  # fmt: skip
+    rows = summarise(results)
+    if rows:
+        print()
+        print(format_table(rows))
+        (out / "results.md").write_text(format_markdown(rows) + "\n")
+    print()
+    print(f"results: {out / 'results.json'}")
+    plots = [r["plot"] for r in results if r.get("plot")]
+    if plots:
+        print(f"plots:   {Path(plots[0]).parent.parent}/*/trajectories.png ({len(plots)} files)")
+    print(f"logs:    {out / 'runs'}")
+    if stop.is_set():
+        return 130
+    return 0
+
+
+def _write_results(out: Path, results: list[dict[str, Any]]) -> None:
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(results, indent=2) + "\n")
+    tmp.replace(out / "results.json")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.log_level, "mission")
+    try:
+        return run_command(args)
+    except SwarmSearchError as error:
+        print(f"swarm-mission: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""The paper-style table of a set of runs.
+
+Per case (and algorithm and noise variant): successes, min / median / max mission time,
+and the median ratio to the ideal time. A failed run counts at the time limit, as in the
+paper's tables.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Row:
+    case: str
+    algorithm: str
+    noise: str
+    runs: int
+    successes: int
+    min_s: float
+    median_s: float
+    max_s: float
+    ideal_s: float
+    median_ratio: float | None
+    max_ratio: float | None
+    collisions: int
+
+
+def summarise(results: Iterable[dict[str, Any]]) -> list[Row]:
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for result in results:
+        key = (result["case"], result["algorithm"], result["noise"])
+        groups.setdefault(key, []).append(result)
+    rows = []
+    for (case, algorithm, noise), runs in groups.items():
+        times = [float(r["mission_time_s"]) for r in runs]
+        ratios = [float(r["time_ratio"]) for r in runs if r.get("time_ratio") is not None]
+        ideals = [float(r["ideal_time_s"]) for r in runs if r.get("ideal_time_s") == r.get("ideal_time_s")]
+        rows.append(
+            Row(
+                case=case,
+                algorithm=algorithm,
+                noise=noise,
+                runs=len(runs),
+                successes=sum(bool(r["success"]) for r in runs),
+                min_s=min(times),
+                median_s=statistics.median(times),
+                max_s=max(times),
+                ideal_s=statistics.median(ideals) if ideals else float("nan"),
+                median_ratio=statistics.median(ratios) if ratios else None,
+                max_ratio=max(ratios) if ratios else None,
+                collisions=sum(int(r.get("collisions", 0)) for r in runs),
+            )
+        )
+    return rows
+
+
+HEADERS = ("case", "algorithm", "noise", "success", "min s", "median s", "max s", "ideal s",
+           "median/ideal", "max/ideal", "collisions")  # fmt: skip
+
+
+def _cells(row: Row) -> Sequence[str]:
+    def ratio(value: float | None) -> str:
+        return "-" if value is None else f"{value:.2f}"
+
+    return (
+        row.case,
+        row.algorithm,
+        row.noise,
+        f"{row.successes}/{row.runs}",
+        f"{row.min_s:.1f}",
+        f"{row.median_s:.1f}",
+        f"{row.max_s:.1f}",
+        f"{row.ideal_s:.1f}",
+        ratio(row.median_ratio),
+        ratio(row.max_ratio),
+        str(row.collisions),
+    )
+
+
+def format_table(rows: Sequence[Row]) -> str:
+    """A plain-text table for the terminal."""
+    cells = [HEADERS, *(_cells(r) for r in rows)]
+    widths = [max(len(c[i]) for c in cells) for i in range(len(HEADERS))]
+    lines = ["  ".join(c[i].ljust(widths[i]) for i in range(len(HEADERS))) for c in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def format_markdown(rows: Sequence[Row]) -> str:
+    lines = ["| " + " | ".join(HEADERS) + " |", "|" + "---|" * len(HEADERS)]
+    lines += ["| " + " | ".join(_cells(r)) + " |" for r in rows]
+    return "\n".join(lines)

@@ -1,0 +1,180 @@
+"""One mission run: ``swarm-sim`` plus one ``swarm-agent`` process per robot, over Zenoh.
+
+The processes meet on loopback: the simulator listens on a free port, every agent
+connects to it and listens on a port of its own, and Zenoh's gossip links the agents to
+each other directly, so robot-to-robot traffic does not pass through the simulator.
+Multicast scouting is off, and each run has its own namespace, so runs never mix.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sim.harness.ports import free_tcp_port, unique_namespace
+from sim.harness.processes import Child, console_script, spawn, stop_all
+
+log = logging.getLogger("swarm_mission")
+
+AGENT_EXIT_GRACE_S = 5.0
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that makes one run what it is."""
+
+    config: Path
+    case: str
+    run: int
+    seed: int
+    algorithm: str
+    robots: int
+    noise: str
+    time_limit_s: float
+    clock: str | None = None
+    namespace: str | None = None
+    lease_ms: int = 2000
+    extra_agent_args: tuple[str, ...] = ()
+
+
+@dataclass
+class RunOutcome:
+    spec: RunSpec
+    result: dict[str, Any]
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def _wall_limit(spec: RunSpec) -> float:
+    # Real time may be as slow as 1x; lockstep is much faster. Leave room for set-up.
+    return spec.time_limit_s * 1.5 + 60.0
+
+
+def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutcome:
+    """Run one mission to its end and clean up every process, whatever happens."""
+    run_id = f"{spec.case}-{spec.algorithm}-{spec.noise}-r{spec.run}"
+    run_dir = out_dir / "runs" / run_id
+    namespace = spec.namespace or unique_namespace("m", spec.case, str(spec.run))
+    port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    zenoh_common = ["--namespace", namespace, "--no-multicast", "--lease-ms", str(spec.lease_ms)]
+    sim_cmd = [
+        *console_script("swarm-sim"),
+        "--config", str(spec.config),
+        "--case", spec.case,
+        "--seed", str(spec.seed),
+        "--robots", str(spec.robots),
+        "--noise", spec.noise,
+        "--summary", str(run_dir / "sim.json"),
+        "--listen", endpoint,
+        *zenoh_common,
+    ]  # fmt: skip
+    if spec.clock:
+        sim_cmd += ["--clock", spec.clock]
+    children: list[Child] = []
+    started = time.monotonic()
+    try:
+        children.append(spawn("swarm-sim", sim_cmd, run_dir / "sim.log"))
+        for robot in range(spec.robots):
+            agent_cmd = [
+                *console_script("swarm-agent"),
+                "--id", str(robot),
+                "--config", str(spec.config),
+                "--algorithm", spec.algorithm,
+                "--seed", str(spec.seed),
+                "--exit-on-end",
+                "--stats", str(run_dir / f"agent-{robot}.json"),
+                "--connect", endpoint,
+                "--listen", "tcp/127.0.0.1:0",
+                *zenoh_common,
+                *spec.extra_agent_args,
+            ]  # fmt: skip
+            children.append(spawn(f"swarm-agent {robot}", agent_cmd, run_dir / f"agent-{robot}.log"))
+        interrupted = _wait(children, spec, stop)
+    finally:
+        stop_all(children)
+    wall = time.monotonic() - started
+    summary = _read_json(run_dir / "sim.json")
+    agents = [_read_json(run_dir / f"agent-{r}.json") for r in range(spec.robots)]
+    sim_child = children[0] if children else None
+    phase = summary.get("phase", "aborted")
+    if interrupted:
+        phase = "aborted"
+    reason = summary.get("reason", "")
+    if not summary:
+        reason = "simulator crashed" if sim_child and sim_child.returncode not in (0, None) else reason
+        reason = reason or "no simulator summary"
+        if sim_child is not None:
+            log.error("simulator gave no summary; last lines of its log:\n%s", sim_child.tail())
+    mission_time = float(summary.get("mission_time_s", math.nan))
+    ideal = float(summary.get("ideal_time_s", math.nan))
+    success = phase == "found"
+    reported_time = mission_time if success else spec.time_limit_s
+    dropped = {"sim": int(summary.get("dropped_total", 0))}
+    for robot, report in enumerate(agents):
+        dropped[f"agent-{robot}"] = int(report.get("dropped_total", 0))
+    result: dict[str, Any] = {
+        "run_id": run_id,
+        "case": spec.case,
+        "algorithm": spec.algorithm,
+        "noise": spec.noise,
+        "run": spec.run,
+        "seed": spec.seed,
+        "robots": spec.robots,
+        "success": success,
+        "outcome": phase,
+        "reason": reason,
+        "found_by": summary.get("who"),
+        "mission_time_s": reported_time,
+        "ideal_time_s": ideal,
+        "time_ratio": reported_time / ideal if ideal and ideal > 0 else None,
+        "collisions": int(summary.get("collisions", 0)),
+        "wall_time_s": wall,
+        "sim_wall_time_s": float(summary.get("sim_wall_time_s", 0.0)),
+        "tick_timeouts": int(summary.get("tick_timeouts", 0)),
+        "decisions": sum(int(a.get("decisions", 0)) for a in agents),
+        "samples": sum(int(a.get("samples", 0)) for a in agents),
+        "dropped_messages": dropped,
+        "exit_codes": {c.name: c.returncode for c in children},
+        "namespace": namespace,
+        "dir": str(run_dir),
+    }
+    return RunOutcome(spec, result, summary)
+
+
+def _wait(children: list[Child], spec: RunSpec, stop: threading.Event) -> bool:
+    """Wait for the simulator to end the mission; True if the run was interrupted."""
+    sim = children[0]
+    agents = children[1:]
+    deadline = time.monotonic() + _wall_limit(spec)
+    reported: set[str] = set()
+    while sim.returncode is None:
+        if stop.wait(0.05):
+            return True
+        if time.monotonic() > deadline:
+            log.error("run %s/%d exceeded its wall-time limit: stopping it", spec.case, spec.run)
+            return True
+        for agent in agents:
+            code = agent.returncode
+            if code is not None and code != 0 and agent.name not in reported:
+                reported.add(agent.name)
+                log.warning("%s exited with code %s; the swarm goes on:\n%s", agent.name, code, agent.tail())
+    # The simulator ended the mission; agents leave by themselves on the final state.
+    agent_deadline = time.monotonic() + AGENT_EXIT_GRACE_S
+    while any(a.returncode is None for a in agents) and time.monotonic() < agent_deadline:
+        if stop.wait(0.05):
+            return True
+    return False
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}

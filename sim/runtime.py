@@ -1,0 +1,337 @@
+"""Wires the sans-IO ``World`` to Zenoh: ``swarm-sim``'s only module that knows the network.
+
+The simulator plays the lab's two bridges (poses on ``robot/ID/pose`` as the mocap bridge
+would, raw microphone packets on ``robot/ID/mic`` as the e-puck bridge would), obeys
+``robot/ID/cmd``, supervises the mission and publishes ``mission`` and ``clock``.
+
+Lockstep: after publishing tick ``k`` it waits for every live agent's ``Cmd`` answering
+tick ``k - lag_ticks`` and applies exactly that command over the next step. With
+``lag_ticks = 1`` the agents think while the world moves (a one-period actuation delay, as
+in the lab), and the run stays deterministic because the applied command is fixed by the
+tick, not by arrival order. An agent that misses ``tick_timeout_s`` is marked lagging and
+no longer waited for until it answers a current tick again, so one slow or hung agent
+cannot stall the world.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import resource
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from sim.world import World
+from swarm_agent.config import MissionFile
+from swarm_agent.protocol import (
+    Clock,
+    Cmd,
+    DropCounter,
+    EdgeDecoder,
+    Keys,
+    MicPacket,
+    MissionState,
+    Pose,
+    encode,
+)
+from swarm_agent.transport import fast_publisher, liveliness_handler, payload_handler
+
+log = logging.getLogger("sim")
+
+STATE_REPEAT_WALL_S = 0.5
+RETRANSMIT_WALL_S = 0.2
+TRAJECTORY_PERIOD_S = 0.1
+
+
+class SimNode:
+    """The simulated world as a Zenoh participant."""
+
+    def __init__(
+        self,
+        world: World,
+        mission: MissionFile,
+        keys: Keys,
+        *,
+        lockstep: bool,
+        exit_on_end: bool = True,
+        summary_path: Path | None = None,
+        case_name: str = "",
+    ) -> None:
+        self.world = world
+        self.mission = mission
+        self.keys = keys
+        self.lockstep = lockstep
+        self.exit_on_end = exit_on_end
+        self.summary_path = summary_path
+        self.case_name = case_name
+        self.robots = [body.robot for body in world.robots]
+        self.drops = DropCounter(log)
+        self.stop = threading.Event()
+        self.phase = "waiting"
+        self.reason = ""
+        self.tick = 0
+        self.tick_timeouts = 0
+        self.started_wall: float | None = None
+        self.finished_wall: float | None = None
+        self._cv = threading.Condition()
+        self._alive: set[int] = set()
+        self._answers: dict[int, dict[int, tuple[float, float]]] = {r: {} for r in self.robots}
+        self._latest: dict[int, tuple[float, float, float]] = {}
+        self._lagging: set[int] = set()
+        self._pubs: dict[str, Any] = {}
+        self._last_state_wall = 0.0
+
+    # -- callbacks ---------------------------------------------------------------------
+
+    def _on_cmd(self, key: str, cmd: Cmd) -> None:
+        robot = self.keys.robot_id_of(key)
+        if robot not in self._answers:
+            self.drops.drop(key, f"no robot {robot} in this world")
+            return
+        with self._cv:
+            self._latest[robot] = (cmd.v, cmd.omega, self.world.t)
+            if cmd.tick >= 0:
+                self._answers[robot][cmd.tick] = (cmd.v, cmd.omega)
+                if cmd.tick >= self.tick - 1:
+                    self._lagging.discard(robot)
+            self._cv.notify_all()
+
+    def _on_join(self, key: str) -> None:
+        robot = self.keys.robot_id_of(key)
+        if robot in self._answers:
+            with self._cv:
+                self._alive.add(robot)
+                self._cv.notify_all()
+            log.info("agent %d is up", robot)
+
+    def _on_leave(self, key: str) -> None:
+        robot = self.keys.robot_id_of(key)
+        if robot in self._answers:
+            with self._cv:
+                self._alive.discard(robot)
+                self._cv.notify_all()
+            log.warning("agent %d left: its robot stops", robot)
+
+    # -- publishing ----------------------------------------------------------------------
+
+    def _publish_sensors(self, tick: int, *, with_mic: bool) -> None:
+        world = self.world
+        t = world.t
+        for robot in self.robots:
+            if with_mic:
+                amplitudes = world.mic_packet(robot)
+                self._pubs[f"mic{robot}"].put(encode(MicPacket(t=t, amplitudes=amplitudes)))
+            x, y, yaw = world.pose(robot)
+            self._pubs[f"pose{robot}"].put(encode(Pose(t=t, x=x, y=y, yaw=yaw)))
+        self._pubs["clock"].put(encode(Clock(t=t, tick=tick, lockstep=self.lockstep)))
+
+    def _publish_state(self, *, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last_state_wall < STATE_REPEAT_WALL_S:
+            return
+        self._last_state_wall = now
+        state = MissionState(phase=self.phase, t=self.world.t, who=self.world.who, reason=self.reason)  # type: ignore[arg-type]
+        self._pubs["mission"].put(encode(state))
+
+    # -- the loop --------------------------------------------------------------------------
+
+    def _apply_commands(self, need: int | None) -> None:
+        """Set every robot's twist for the coming step; stop robots nobody drives."""
+        world = self.world
+        timeout = self.mission.sim.cmd_timeout_s
+        with self._cv:
+            for robot in self.robots:
+                if robot not in self._alive:
+                    world.stop(robot)
+                    continue
+                answer = self._answers[robot].get(need) if need is not None else None
+                if answer is not None:
+                    world.set_command(robot, *answer)
+                    continue
+                latest = self._latest.get(robot)
+                if latest is not None and world.t - latest[2] <= timeout and (
+                    need is None or robot in self._lagging
+                ):
+                    world.set_command(robot, latest[0], latest[1])
+                else:
+                    world.stop(robot)
+            if need is not None:
+                for answers in self._answers.values():
+                    for old in [tick for tick in answers if tick <= need]:
+                        del answers[old]
+
+    def _wait_for_answers(self, need: int) -> None:
+        deadline = time.monotonic() + self.mission.sim.tick_timeout_s
+        retransmit = time.monotonic() + RETRANSMIT_WALL_S
+
+        def answered() -> bool:
+            return all(
+                need in self._answers[r] for r in self._alive if r not in self._lagging
+            )
+
+        with self._cv:
+            while not answered() and not self.stop.is_set():
+                now = time.monotonic()
+                if now >= deadline:
+                    late = sorted(r for r in self._alive - self._lagging if need not in self._answers[r])
+                    self._lagging.update(late)
+                    self.tick_timeouts += 1
+                    log.warning("tick %d: agents %s did not answer in time; not waiting for them", need, late)
+                    return
+                if now >= retransmit:
+                    retransmit = now + RETRANSMIT_WALL_S
+                    self._pubs["clock"].put(
+                        encode(Clock(t=self.world.t, tick=self.tick, lockstep=True))
+                    )
+                self._cv.wait(timeout=min(deadline, retransmit) - now)
+
+    def _wait_for_agents(self) -> bool:
+        deadline = time.monotonic() + self.mission.sim.wait_for_agents_s
+        everyone = set(self.robots)
+        log.info("waiting for agents %s on %s", sorted(everyone), self.keys.prefix)
+        while not self.stop.is_set():
+            self._publish_sensors(0, with_mic=True)
+            self._publish_state()
+            with self._cv:
+                ready = self._alive >= everyone and (
+                    not self.lockstep or all(0 in self._answers[r] for r in everyone)
+                )
+                if ready:
+                    return True
+                self._cv.wait(timeout=0.05)
+            if time.monotonic() > deadline:
+                missing = sorted(everyone - self._alive)
+                silent = sorted(r for r in everyone if 0 not in self._answers[r])
+                self.reason = (
+                    f"agents {missing} never came up"
+                    if missing
+                    else f"agents {silent} never answered the clock"
+                )
+                log.error("aborting: %s", self.reason)
+                return False
+        return False
+
+    def _run_world(self) -> None:
+        world = self.world
+        settings = self.mission.sim
+        dt = 1.0 / settings.rate_hz
+        mic_every = max(1, round(settings.rate_hz / settings.mic_rate_hz))
+        lag = settings.lag_ticks
+        period = dt / settings.speedup
+        next_wall = time.monotonic()
+        while world.phase == "running" and not self.stop.is_set():
+            if self.tick > 0:
+                self._publish_sensors(self.tick, with_mic=self.tick % mic_every == 0)
+            self._publish_state()
+            if self.lockstep:
+                need = self.tick - lag
+                if need >= 0:
+                    self._wait_for_answers(need)
+                self._apply_commands(need if need >= 0 else -1)
+            else:
+                self._apply_commands(None)
+                next_wall += period
+                delay = next_wall - time.monotonic()
+                if delay > 0:
+                    self.stop.wait(delay)
+            world.step(dt)
+            with self._cv:
+                self.tick += 1
+
+    def run(self, conf: zenoh.Config) -> int:
+        keys = self.keys
+        with zenoh.open(conf) as session:
+            for robot in self.robots:
+                self._pubs[f"pose{robot}"] = fast_publisher(session, keys.pose(robot))
+                self._pubs[f"mic{robot}"] = fast_publisher(session, keys.mic(robot))
+            self._pubs["clock"] = fast_publisher(session, keys.clock)
+            self._pubs["mission"] = session.declare_publisher(
+                keys.mission, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            cmd_sub = session.declare_subscriber(
+                keys.cmd("*"), payload_handler(EdgeDecoder(Cmd, self.drops).handler(self._on_cmd))
+            )
+            alive_sub = session.liveliness().declare_subscriber(
+                keys.alive("*"), liveliness_handler(self._on_join, self._on_leave), history=True
+            )
+            if self._wait_for_agents():
+                self.phase = "running"
+                self.started_wall = time.monotonic()
+                log.info(
+                    "mission running: %d robots, %s clock, source at (%.2f, %.2f)",
+                    len(self.robots),
+                    "lockstep" if self.lockstep else f"real-time x{self.mission.sim.speedup:g}",
+                    *self.world.source,
+                )
+                self._publish_state(force=True)
+                self._run_world()
+                self.finished_wall = time.monotonic()
+            if self.stop.is_set() or self.phase == "waiting":
+                self.phase = "aborted"
+                self.reason = self.reason or "simulator stopped"
+            else:
+                self.phase = self.world.phase
+            for robot in self.robots:
+                self.world.stop(robot)
+            for _ in range(3):
+                self._publish_state(force=True)
+                time.sleep(0.02)
+            log.info(
+                "mission %s at t=%.2f s (robot %s), %d collisions, %d malformed messages dropped",
+                self.phase,
+                self.world.t,
+                self.world.who,
+                self.world.collisions,
+                self.drops.total,
+            )
+            cmd_sub.undeclare()
+            alive_sub.undeclare()
+        self._write_summary()
+        return 0
+
+    def summary(self) -> dict[str, Any]:
+        world = self.world
+        wall = (
+            (self.finished_wall or time.monotonic()) - self.started_wall
+            if self.started_wall is not None
+            else 0.0
+        )
+        stride = max(1, round(TRAJECTORY_PERIOD_S * self.mission.sim.rate_hz))
+        return {
+            "case": self.case_name,
+            "phase": self.phase,
+            "reason": self.reason,
+            "who": world.who,
+            "mission_time_s": world.t,
+            "ideal_time_s": world.ideal_time_s(self.mission.agent.nominal_speed_mps),
+            "collisions": world.collisions,
+            "robots": len(self.robots),
+            "ticks": self.tick,
+            "sim_wall_time_s": wall,
+            "tick_timeouts": self.tick_timeouts,
+            "cpu_s": _cpu_seconds(),
+            "dropped_messages": dict(self.drops.counts),
+            "dropped_total": self.drops.total,
+            "source": list(world.source),
+            "noise": self.mission.source.noise,
+            "starts": [[b.start_x, b.start_y] for b in world.robots],
+            "trajectories": [
+                [list(p) for p in track[::stride]] + ([list(track[-1])] if track else [])
+                for track in world.trajectories
+            ],
+        }
+
+    def _write_summary(self) -> None:
+        if self.summary_path is None:
+            return
+        self.summary_path.parent.mkdir(parents=True, exist_ok=True)
+        self.summary_path.write_text(json.dumps(self.summary()) + "\n")
+
+
+def _cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime

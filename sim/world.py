@@ -1,0 +1,264 @@
+"""The simulated world: e-puck2 bodies, the sound source and the mission outcome.
+
+A sans-IO core in the Gymnasium shape: ``reset()`` and ``step(dt)``, no clock, no threads,
+no network. ``swarm-sim`` wires it to Zenoh and the in-process fast path drives it
+directly. All randomness comes from one seed: a world generator for the start layout, and
+per robot one generator for motor noise and one for microphone noise, spawned with
+``numpy.random.SeedSequence`` so that robot k's streams do not depend on the robot count.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.microphones import MicrophoneArray
+from sim.source import SoundField
+from swarm_agent import epuck
+from swarm_agent.calibration import AmplitudeCalibration
+from swarm_agent.config import Case, MissionFile
+
+Phase = Literal["running", "found", "timeout"]
+Sample = tuple[float, float, float]
+
+FORMATION_MARGIN_M = 0.05
+RANDOM_MARGIN_M = 0.1
+RANDOM_MIN_SEPARATION_M = 0.12
+RANDOM_START_ATTEMPTS = 10_000
+_STRAIGHT_OMEGA = 1e-9
+_TIME_EPS = 1e-9
+
+
+@dataclass
+class RobotBody:
+    """One robot's state; ``v`` and ``omega`` are the twist the wheels actually apply."""
+
+    robot: int
+    x: float
+    y: float
+    yaw: float
+    v: float = 0.0
+    omega: float = 0.0
+    start_x: float = 0.0
+    start_y: float = 0.0
+
+
+def wrap_angle(angle: float) -> float:
+    """Angle in [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def integrate_unicycle(
+    x: float, y: float, yaw: float, *, v: float, omega: float, dt: float
+) -> tuple[float, float, float]:
+    """Exact pose after driving the twist for ``dt``: a circular arc, or a line."""
+    if abs(omega) < _STRAIGHT_OMEGA:
+        return x + v * math.cos(yaw) * dt, y + v * math.sin(yaw) * dt, wrap_angle(yaw)
+    new_yaw = yaw + omega * dt
+    radius = v / omega
+    return (
+        x + radius * (math.sin(new_yaw) - math.sin(yaw)),
+        y - radius * (math.cos(new_yaw) - math.cos(yaw)),
+        wrap_angle(new_yaw),
+    )
+
+
+def formation(n: int, centre: tuple[float, float], spacing: float) -> list[tuple[float, float]]:
+    """A square grid (ceil(sqrt(n)) columns) centred on ``centre``; a short last row is centred."""
+    cols = math.ceil(math.sqrt(n))
+    rows = math.ceil(n / cols)
+    points = []
+    for i in range(n):
+        row, col = divmod(i, cols)
+        in_row = min(cols, n - row * cols)
+        points.append(
+            (
+                centre[0] + (col - (in_row - 1) / 2) * spacing,
+                centre[1] + (row - (rows - 1) / 2) * spacing,
+            )
+        )
+    return points
+
+
+class World:
+    """Robots, source and supervisor of one simulated mission run."""
+
+    def __init__(self, mission: MissionFile, case: Case, *, robots: int, seed: int) -> None:
+        if robots < 1:
+            raise ValueError("a world needs at least one robot")
+        self.mission = mission
+        self.case = case
+        self.seed = seed
+        self.source: tuple[float, float] = (float(case.source[0]), float(case.source[1]))
+        calibration = AmplitudeCalibration(
+            offset_db=mission.agent.calibration.offset_db,
+            gain_db=mission.agent.calibration.gain_db,
+        )
+        self.field = SoundField(mission.source, position=self.source)
+        self.microphones = MicrophoneArray(self.field, calibration)
+        self._count = robots
+        self.robots: list[RobotBody] = []
+        self.trajectories: list[list[Sample]] = []
+        self.t = 0.0
+        self.phase: Phase = "running"
+        self.who: int | None = None
+        self.collisions = 0
+        self._overlapping = np.zeros((robots, robots), dtype=bool)
+        self._motor_rngs: list[np.random.Generator] = []
+        self._mic_rngs: list[np.random.Generator] = []
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start the run again from ``seed`` (default: the world's seed, so the same world)."""
+        if seed is not None:
+            self.seed = seed
+        root = np.random.SeedSequence(self.seed)
+        world_seq, *robot_seqs = root.spawn(1 + self._count)
+        layout_rng = np.random.default_rng(world_seq)
+        streams = [seq.spawn(2) for seq in robot_seqs]
+        self._motor_rngs = [np.random.default_rng(motor) for motor, _ in streams]
+        self._mic_rngs = [np.random.default_rng(mic) for _, mic in streams]
+        starts = self._start_positions(layout_rng)
+        self.robots = []
+        for i, (x, y) in enumerate(starts):
+            yaw = float(layout_rng.uniform(-math.pi, math.pi))
+            self.robots.append(RobotBody(robot=i, x=x, y=y, yaw=yaw, start_x=x, start_y=y))
+        self.t = 0.0
+        self.phase = "running"
+        self.who = None
+        self.collisions = 0
+        self._overlapping = self._overlap_matrix()
+        self.trajectories = [[(0.0, body.x, body.y)] for body in self.robots]
+
+    def _start_positions(self, rng: np.random.Generator) -> list[tuple[float, float]]:
+        arena = self.mission.arena
+        start = self.case.start
+        if start == "random":
+            return self._random_starts(rng)
+        points = formation(self._count, (start[0], start[1]), self.mission.sim.start_spacing_m)
+        # Shift the block inwards as a whole before clamping, so a start near a wall keeps
+        # the spacing instead of piling robots onto one clamped point.
+        xs = [p[0] for p in points]
+        ys = [p[1] for p in points]
+        lo_x, hi_x = arena.x_min + FORMATION_MARGIN_M, arena.x_max - FORMATION_MARGIN_M
+        lo_y, hi_y = arena.y_min + FORMATION_MARGIN_M, arena.y_max - FORMATION_MARGIN_M
+        shift_x = max(lo_x - min(xs), 0.0) + min(hi_x - max(xs), 0.0)
+        shift_y = max(lo_y - min(ys), 0.0) + min(hi_y - max(ys), 0.0)
+        return [
+            arena.clamp(float(x + shift_x), float(y + shift_y), FORMATION_MARGIN_M)
+            for x, y in points
+        ]
+
+    def _random_starts(self, rng: np.random.Generator) -> list[tuple[float, float]]:
+        arena = self.mission.arena
+        m = RANDOM_MARGIN_M
+        points: list[tuple[float, float]] = []
+        for _ in range(self._count):
+            for _attempt in range(RANDOM_START_ATTEMPTS):
+                x = float(rng.uniform(arena.x_min + m, arena.x_max - m))
+                y = float(rng.uniform(arena.y_min + m, arena.y_max - m))
+                if all(math.hypot(x - px, y - py) >= RANDOM_MIN_SEPARATION_M for px, py in points):
+                    points.append((x, y))
+                    break
+            else:
+                raise ValueError(f"cannot place {self._count} robots apart in the arena")
+        return points
+
+    def set_command(self, robot: int, v: float, omega: float) -> None:
+        """Apply a twist: firmware clamp, then per-wheel multiplicative motor noise.
+
+        The noisy wheels are clipped to the firmware limit again, since the firmware
+        never drives a wheel faster whatever the load.
+        """
+        body = self.robots[robot]
+        left, right = epuck.wheel_speeds_mps(*epuck.clamp_twist(v, omega))
+        sigma = self.mission.sim.motor_noise
+        gain_left, gain_right = self._motor_rngs[robot].normal(1.0, sigma, size=2)
+        limit = epuck.MAX_WHEEL_SPEED_MPS
+        left = min(max(float(left * gain_left), -limit), limit)
+        right = min(max(float(right * gain_right), -limit), limit)
+        body.v = (left + right) / 2.0
+        body.omega = (right - left) / epuck.AXLE_M
+
+    def stop(self, robot: int) -> None:
+        """Both wheels at rest (no motor noise on a stopped wheel)."""
+        body = self.robots[robot]
+        body.v = 0.0
+        body.omega = 0.0
+
+    def step(self, dt: float) -> Phase:
+        """Advance ``dt`` seconds, count new collisions, then judge the mission.
+
+        Once the mission is found or timed out the world is frozen and this does nothing.
+        """
+        if self.phase != "running":
+            return self.phase
+        if dt <= 0.0:
+            raise ValueError("dt must be positive")
+        arena = self.mission.arena
+        for body in self.robots:
+            x, y, yaw = integrate_unicycle(
+                body.x, body.y, body.yaw, v=body.v, omega=body.omega, dt=dt
+            )
+            body.x, body.y = arena.clamp(x, y, epuck.BODY_RADIUS_M)
+            body.yaw = yaw
+        self.t += dt
+        overlapping = self._overlap_matrix()
+        self.collisions += int(np.count_nonzero(np.triu(overlapping & ~self._overlapping, k=1)))
+        self._overlapping = overlapping
+        for body in self.robots:
+            self.trajectories[body.robot].append((self.t, body.x, body.y))
+        self._judge()
+        return self.phase
+
+    def _overlap_matrix(self) -> NDArray[np.bool_]:
+        xy = np.array([(body.x, body.y) for body in self.robots], dtype=np.float64)
+        gaps = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+        overlapping = gaps < epuck.BODY_DIAMETER_M
+        np.fill_diagonal(overlapping, False)
+        return overlapping
+
+    def _judge(self) -> None:
+        radius = self.mission.mission.success_radius_m
+        sx, sy = self.source
+        for body in self.robots:
+            if math.hypot(body.x - sx, body.y - sy) <= radius:
+                self.phase = "found"
+                self.who = body.robot
+                return
+        if self.t >= self.mission.mission.time_limit_s - _TIME_EPS:
+            self.phase = "timeout"
+
+    def pose(self, robot: int) -> tuple[float, float, float]:
+        """The true pose (x, y, yaw) a perfect motion-capture system would report."""
+        body = self.robots[robot]
+        return body.x, body.y, body.yaw
+
+    def driving_fraction(self, robot: int) -> float:
+        """The faster wheel's applied speed over the firmware limit, in 0..1."""
+        body = self.robots[robot]
+        left, right = epuck.wheel_speeds_mps(body.v, body.omega)
+        return min(max(abs(left), abs(right)) / epuck.MAX_WHEEL_SPEED_MPS, 1.0)
+
+    def mic_packet(self, robot: int) -> tuple[int, int, int, int]:
+        """One raw microphone packet at the robot's current pose, with its own noise stream."""
+        body = self.robots[robot]
+        return self.microphones.packet(
+            body.x,
+            body.y,
+            body.yaw,
+            driving_fraction=self.driving_fraction(robot),
+            rng=self._mic_rngs[robot],
+        )
+
+    def ideal_time_s(self, nominal_speed: float) -> float:
+        """Time the nearest robot needs to drive straight into the success radius."""
+        if nominal_speed <= 0.0:
+            raise ValueError("nominal_speed must be positive")
+        sx, sy = self.source
+        nearest = min(math.hypot(b.start_x - sx, b.start_y - sy) for b in self.robots)
+        return max(nearest - self.mission.mission.success_radius_m, 0.0) / nominal_speed

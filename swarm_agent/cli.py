@@ -1,0 +1,118 @@
+"""``swarm-agent --id N``: one robot's agent process."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+
+from threadpoolctl import threadpool_limits
+
+from swarm_agent import __version__
+from swarm_agent.algorithms import registry
+from swarm_agent.algorithms.base import AlgorithmContext
+from swarm_agent.calibration import AmplitudeCalibration
+from swarm_agent.config import MissionFile, load_mission
+from swarm_agent.core import AgentCore
+from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.logs import LEVELS, setup_logging
+from swarm_agent.protocol import Keys
+from swarm_agent.runtime import AgentNode
+from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
+
+log = logging.getLogger("swarm_agent")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarm-agent",
+        description=(
+            "Run the search agent of one robot. It finds its peers over Zenoh, reads the "
+            "robot's pose and microphones, drives it to waypoints chosen by a search "
+            "algorithm, and shares what it senses."
+        ),
+    )
+    parser.add_argument("--id", type=int, required=False, help="robot id (0, 1, ...)")
+    parser.add_argument("--config", metavar="FILE", help="mission file (TOML)")
+    parser.add_argument("--algorithm", metavar="NAME", help="search algorithm (overrides the file)")
+    parser.add_argument("--seed", type=int, default=None, help="seed of this robot's RNG")
+    parser.add_argument(
+        "--clock",
+        choices=("sim", "wall"),
+        default="sim",
+        help="follow swarm-sim's clock (sim, default) or the wall clock (wall: the lab)",
+    )
+    parser.add_argument(
+        "--exit-on-end", action="store_true", help="exit when the mission is found, timed out or aborted"
+    )
+    parser.add_argument("--stats", metavar="FILE", type=Path, help="write counters as JSON at exit")
+    parser.add_argument("--list-algorithms", action="store_true", help="list installed algorithms")
+    parser.add_argument("--log-level", choices=LEVELS, default="info")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def build_core(robot_id: int, mission: MissionFile, algorithm_name: str, seed: int) -> AgentCore:
+    settings = mission.agent
+    if settings.calibration.file:
+        calibration = AmplitudeCalibration.load(settings.calibration.file)
+    else:
+        calibration = AmplitudeCalibration(
+            offset_db=settings.calibration.offset_db, gain_db=settings.calibration.gain_db
+        )
+    context = AlgorithmContext(
+        robot_id=robot_id,
+        robots=mission.mission.robots,
+        arena=mission.arena,
+        margin_m=settings.arena_margin_m,
+        nominal_speed_mps=settings.nominal_speed_mps,
+        decision_horizon_s=settings.decision_horizon_s,
+        rng=registry.context_seed(seed, robot_id),
+    )
+    params = mission.algorithms.get(algorithm_name, {})
+    algorithm = registry.create(algorithm_name, context, params)
+    return AgentCore(robot_id, settings, mission.arena, algorithm, calibration)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.list_algorithms:
+        for name, cls in sorted(registry.available().items()):
+            print(f"{name:16s} {cls.__module__}.{cls.__qualname__}")
+        return 0
+    if args.id is None:
+        parser.error("--id is required")
+    setup_logging(args.log_level, f"robot-{args.id}")
+    try:
+        if args.id < 0:
+            raise ConfigError("--id", "must be 0 or more")
+        mission = load_mission(args.config) if args.config else MissionFile()
+        algorithm_name = args.algorithm or mission.mission.algorithm
+        seed = mission.mission.seed if args.seed is None else args.seed
+        core = build_core(args.id, mission, algorithm_name, seed)
+        keys = Keys(args.namespace or DEFAULT_NAMESPACE)
+        conf = zenoh_config(args)
+    except (SwarmSearchError, ValueError) as error:
+        print(f"swarm-agent: error: {error}", file=sys.stderr)
+        return 2
+    node = AgentNode(
+        core, keys, simulated_clock=args.clock == "sim", exit_on_end=args.exit_on_end, stats_path=args.stats
+    )
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        log.info("%s: stopping the robot and leaving", signal.Signals(signum).name)
+        node.stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    with threadpool_limits(limits=1):
+        return node.run(conf)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

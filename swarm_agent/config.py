@@ -1,0 +1,258 @@
+"""Mission files: TOML decoded into typed, validated structs.
+
+One file describes a whole mission (arena, source, simulator, agents, algorithms and the
+cases to run), and every console script loads it the same way. An unknown key, a wrong
+type or an out-of-range value raises ``ConfigError`` with a one-line message that names
+the field, e.g. ``demo.toml: agent.nominal_speed_mps: expected a number, got a string``.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+from swarm_agent.epuck import MAX_WHEEL_SPEED_MPS
+from swarm_agent.errors import ConfigError
+
+Positive = Annotated[float, msgspec.Meta(gt=0)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0)]
+Fraction = Annotated[float, msgspec.Meta(ge=0, le=1)]
+Point = tuple[float, float]
+NoiseVariant = Literal["clean", "noisy", "lab-like"]
+NOISE_VARIANTS: tuple[str, ...] = ("clean", "noisy", "lab-like")
+
+
+class _Section(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=True):
+    """Base of every section: unknown keys are errors, not silently ignored."""
+
+
+class Arena(_Section, frozen=True):
+    """The rectangle robots must stay in (metres)."""
+
+    x_min: float = -1.0
+    x_max: float = 1.0
+    y_min: float = -1.0
+    y_max: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.x_min >= self.x_max:
+            raise ValueError("x_min must be below x_max")
+        if self.y_min >= self.y_max:
+            raise ValueError("y_min must be below y_max")
+
+    @property
+    def diagonal(self) -> float:
+        return float(((self.x_max - self.x_min) ** 2 + (self.y_max - self.y_min) ** 2) ** 0.5)
+
+    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
+        return (
+            self.x_min + margin <= x <= self.x_max - margin
+            and self.y_min + margin <= y <= self.y_max - margin
+        )
+
+    def clamp(self, x: float, y: float, margin: float = 0.0) -> tuple[float, float]:
+        return (
+            min(max(x, self.x_min + margin), self.x_max - margin),
+            min(max(y, self.y_min + margin), self.y_max - margin),
+        )
+
+
+class Reflection(_Section, frozen=True):
+    """A weaker image source (a wall or table edge) that makes a local optimum."""
+
+    position: Point
+    gain_db: float = -6.0
+
+
+class NoiseModel(_Section, frozen=True):
+    """What each noise variant adds to the true SPL, in dB.
+
+    ``clean`` ignores it; ``noisy`` uses ``sigma_db``; ``lab-like`` uses everything.
+    """
+
+    sigma_db: NonNegative = 1.5
+    lab_sigma_db: NonNegative = 2.0
+    outlier_probability: Fraction = 0.02
+    outlier_db: tuple[float, float] = (15.0, 40.0)
+    motor_noise_db: NonNegative = 3.0
+    motor_noise_floor_db: float = 50.0
+
+
+class Source(_Section, frozen=True):
+    """The acoustic point source (paper section V-B)."""
+
+    position: Point = (0.85, 0.85)
+    p0_pa: Positive = 0.00495
+    noise: NoiseVariant = "clean"
+    reflection: Reflection | None = None
+    noise_model: NoiseModel = NoiseModel()
+
+
+class SimSettings(_Section, frozen=True):
+    """How ``swarm-sim`` runs the world."""
+
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    rate_hz: Annotated[float, msgspec.Meta(gt=0, le=1000)] = 50.0
+    mic_rate_hz: Annotated[float, msgspec.Meta(gt=0, le=1000)] = 50.0
+    speedup: Annotated[float, msgspec.Meta(gt=0, le=1000)] = 1.0
+    lag_ticks: Annotated[int, msgspec.Meta(ge=0, le=1)] = 1
+    start_spacing_m: Annotated[float, msgspec.Meta(ge=0.08)] = 0.15
+    cmd_timeout_s: Positive = 0.5
+    wait_for_agents_s: Positive = 60.0
+    tick_timeout_s: Positive = 2.0
+    motor_noise: NonNegative = 0.02
+
+
+class PidGains(_Section, frozen=True):
+    kp: NonNegative
+    ki: NonNegative = 0.0
+    kd: NonNegative = 0.0
+
+
+class SignalSettings(_Section, frozen=True):
+    """Outlier filter and smoothing of the scalar signal (paper section III-D)."""
+
+    window: Annotated[int, msgspec.Meta(ge=1, le=101)] = 5
+    outlier_margin_db: NonNegative | None = None
+    smoothing: Annotated[int, msgspec.Meta(ge=1, le=101)] = 3
+
+
+class Calibration(_Section, frozen=True):
+    """Amplitude to SPL: ``spl = offset_db + gain_db * log10(amplitude)``.
+
+    ``file`` points to a coefficients file written by ``swarm-calibrate``; it wins over
+    the inline numbers when given.
+    """
+
+    offset_db: float = 17.76
+    gain_db: Positive = 20.0
+    file: str | None = None
+
+
+class AgentSettings(_Section, frozen=True):
+    """The mission loop of every ``swarm-agent`` (DESIGN section 5)."""
+
+    control_rate_hz: Annotated[float, msgspec.Meta(gt=0, le=500)] = 50.0
+    nominal_speed_mps: Annotated[float, msgspec.Meta(gt=0, le=MAX_WHEEL_SPEED_MPS)] = 0.12
+    max_omega_rps: Positive = 4.0
+    sample_rate_hz: Annotated[float, msgspec.Meta(gt=0, le=500)] = 10.0
+    waypoint_tolerance_m: Positive = 0.04
+    decision_horizon_s: Positive = 4.0
+    safe_distance_m: Positive = 0.14
+    pose_timeout_s: Positive = 0.25
+    plan_rate_hz: Positive = 5.0
+    obs_flush_s: Positive = 1.0
+    planning_time_charge: NonNegative = 1.0
+    arena_margin_m: NonNegative = 0.05
+    heading: PidGains = PidGains(kp=4.0, ki=0.0, kd=0.05)
+    speed: PidGains = PidGains(kp=1.5)
+    signal: SignalSettings = SignalSettings()
+    calibration: Calibration = Calibration()
+
+
+class Case(_Section, frozen=True):
+    """One benchmark case: where the robots start and where the source is.
+
+    ``start = "random"`` draws each robot's start uniformly in the arena per run.
+    """
+
+    name: str
+    start: Point | Literal["random"]
+    source: Point
+    robots: Annotated[int, msgspec.Meta(ge=1, le=64)] | None = None
+
+
+class MissionSettings(_Section, frozen=True):
+    name: str = "mission"
+    robots: Annotated[int, msgspec.Meta(ge=1, le=64)] = 4
+    time_limit_s: Positive = 300.0
+    success_radius_m: Positive = 0.2
+    algorithm: str = "pso"
+    seed: int = 0
+    runs: Annotated[int, msgspec.Meta(ge=1)] = 1
+
+
+class MissionFile(_Section, frozen=True):
+    """The whole mission file."""
+
+    mission: MissionSettings = MissionSettings()
+    arena: Arena = Arena()
+    source: Source = Source()
+    sim: SimSettings = SimSettings()
+    agent: AgentSettings = AgentSettings()
+    algorithms: dict[str, dict[str, Any]] = {}
+    cases: list[Case] = []
+
+    def case(self, name: str) -> Case:
+        for case in self.cases:
+            if case.name == name:
+                return case
+        known = ", ".join(c.name for c in self.cases) or "none"
+        raise ConfigError("cases", f"no case named {name!r} (cases: {known})")
+
+
+_PATH_RE = re.compile(r" - at `\$(?P<path>[^`]*)`$")
+_UNKNOWN_RE = re.compile(r"^Object contains unknown field `(?P<name>[^`]+)`")
+_MISSING_RE = re.compile(r"^Object missing required field `(?P<name>[^`]+)`")
+
+
+def _field_path(raw: str) -> str:
+    path = raw.lstrip(".")
+    return path or "(top level)"
+
+
+def explain(error: msgspec.ValidationError, *, source: str | None = None) -> ConfigError:
+    """Turn msgspec's message into a ConfigError naming the dotted field."""
+    text = str(error)
+    match = _PATH_RE.search(text)
+    path = _field_path(match.group("path")) if match else ""
+    problem = text[: match.start()] if match else text
+    unknown = _UNKNOWN_RE.match(problem)
+    missing = _MISSING_RE.match(problem)
+    if unknown:
+        name = unknown.group("name")
+        field = f"{path}.{name}" if path and path != "(top level)" else name
+        return ConfigError(field, "unknown key", source=source)
+    if missing:
+        name = missing.group("name")
+        field = f"{path}.{name}" if path and path != "(top level)" else name
+        return ConfigError(field, "required key is missing", source=source)
+    problem = problem.replace("Expected `", "expected ").replace("`, got `", ", got ")
+    problem = problem.replace("`", "")
+    return ConfigError(path or "(top level)", problem, source=source)
+
+
+def parse_mission(data: dict[str, Any], *, source: str | None = None) -> MissionFile:
+    """Validate an already-parsed TOML document."""
+    try:
+        return msgspec.convert(data, MissionFile, strict=True)
+    except msgspec.ValidationError as error:
+        raise explain(error, source=source) from None
+
+
+def load_mission(path: str | Path) -> MissionFile:
+    """Read and validate a mission file; every problem is a one-line ``ConfigError``."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError("mission file", f"cannot read {path}: {error.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError("mission file", f"not valid TOML: {error}", source=str(path)) from None
+    return parse_mission(data, source=str(path))
+
+
+def replace(mission: MissionFile, **sections: Any) -> MissionFile:
+    """A copy of ``mission`` with whole sections swapped (structs are frozen)."""
+    return msgspec.structs.replace(mission, **sections)
+
+
+def to_toml_dict(mission: MissionFile) -> dict[str, Any]:
+    """Builtin form of a mission, for writing the resolved mission of a run to disk."""
+    return msgspec.to_builtins(mission)

@@ -1,0 +1,327 @@
+"""The mission loop of one robot (paper, Algorithm 1), with no I/O.
+
+``AgentCore`` is told what arrives (poses, microphone packets, peers' observations and
+plans, the mission state) and asked, once per control period, what to do: the wheel
+command, and what to publish. Deciding the next waypoint is split in three calls so that
+a runtime can run the algorithm off the control thread: ``begin_decision`` (snapshot),
+``run_decision`` (touches only the algorithm), ``finish_decision`` (apply).
+
+Safety is a status here, not an exception: a stale pose, a mission that is not running or
+a pending decision all give a zero command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
+from swarm_agent.calibration import AmplitudeCalibration
+from swarm_agent.config import AgentSettings, Arena
+from swarm_agent.navigation import Navigator, Neighbour
+from swarm_agent.protocol import (
+    FINAL_PHASES,
+    AgentActivity,
+    MicPacket,
+    MissionState,
+    ObsBatch,
+    Plan,
+    Pose,
+)
+from swarm_agent.signal import SignalPipeline
+
+PEER_PLAN_TIMEOUT_S = 1.0
+HOLD_AFTER_NULL_MOVE_S = 1.0
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What the runtime should do after one control step."""
+
+    v: float
+    omega: float
+    activity: AgentActivity
+    obs: ObsBatch | None = None
+    plan: Plan | None = None
+    wants_decision: bool = False
+
+
+@dataclass
+class DecisionRequest:
+    """A snapshot handed to the algorithm, possibly on another thread."""
+
+    position: tuple[float, float]
+    t: float
+    own: Samples | None
+    peer_samples: list[tuple[int, Samples]]
+    peer_plans: list[tuple[int, tuple[float, float] | None]]
+    forgotten: list[int]
+
+
+@dataclass
+class _Peer:
+    plan: Plan
+    received_at: float
+
+
+@dataclass
+class AgentStats:
+    """Counters an agent reports at exit."""
+
+    decisions: int = 0
+    decision_wall_s: float = 0.0
+    samples: int = 0
+    peer_samples: int = 0
+    obs_batches_sent: int = 0
+    stale_pose_stops: int = 0
+    yield_steps: int = 0
+    obs_gaps: int = 0
+    waypoint_timeouts: int = 0
+    extra: dict[str, int] = field(default_factory=dict)
+
+
+class AgentCore:
+    """One robot's mission logic: sense, filter, navigate, share, decide."""
+
+    def __init__(
+        self,
+        robot_id: int,
+        settings: AgentSettings,
+        arena: Arena,
+        algorithm: SearchAlgorithm,
+        calibration: AmplitudeCalibration,
+    ) -> None:
+        self.robot_id = robot_id
+        self.settings = settings
+        self.arena = arena
+        self.algorithm = algorithm
+        self.navigator = Navigator(settings, robot_id)
+        self.pipeline = SignalPipeline(settings.signal, calibration)
+        self.stats = AgentStats()
+
+        self.phase: str = "waiting"
+        self.pose: Pose | None = None
+        self.pose_received_at = -math.inf
+        self.waypoint: tuple[float, float] | None = None
+        self.expected_source: tuple[float, float] | None = None
+        self.hold_until = -math.inf
+        self.deciding = False
+
+        self._waypoint_deadline = math.inf
+        self._last_sample_t = -math.inf
+        self._sample_period = 1.0 / settings.sample_rate_hz
+        self._batch: tuple[list[float], list[float], list[float], list[float]] = ([], [], [], [])
+        self._unsent_own: list[Samples] = []
+        self._obs_seq = 0
+        self._last_flush = -math.inf
+        self._plan_seq = 0
+        self._last_plan = -math.inf
+        self._plan_period = 1.0 / settings.plan_rate_hz
+        self._activity: AgentActivity = "waiting"
+        self._peers: dict[int, _Peer] = {}
+        self._peer_seq: dict[int, int] = {}
+        self._inbox_samples: list[tuple[int, Samples]] = []
+        self._inbox_plans: list[tuple[int, tuple[float, float] | None]] = []
+        self._inbox_forget: list[int] = []
+
+    # -- events ----------------------------------------------------------------------
+
+    @property
+    def running(self) -> bool:
+        return self.phase == "running"
+
+    @property
+    def finished(self) -> bool:
+        return self.phase in FINAL_PHASES
+
+    def on_mission(self, state: MissionState) -> None:
+        if self.finished:
+            return
+        self.phase = state.phase
+
+    def on_pose(self, pose: Pose, now: float) -> None:
+        if self.pose is not None and pose.t < self.pose.t:
+            return
+        self.pose = pose
+        self.pose_received_at = now
+
+    def on_mic(self, packet: MicPacket, now: float) -> None:
+        spl = self.pipeline.process(packet.amplitudes)
+        if spl is None or not self.running or not self._pose_fresh(now):
+            return
+        if now - self._last_sample_t < self._sample_period * 0.999:
+            return
+        assert self.pose is not None
+        self._last_sample_t = now
+        for column, value in zip(self._batch, (now, self.pose.x, self.pose.y, spl), strict=True):
+            column.append(value)
+        self.stats.samples += 1
+
+    def on_peer_obs(self, batch: ObsBatch) -> None:
+        if batch.robot == self.robot_id or not batch.t:
+            return
+        last = self._peer_seq.get(batch.robot, -1)
+        if batch.seq <= last:
+            return
+        if batch.seq > last + 1:
+            self.stats.obs_gaps += 1
+        self._peer_seq[batch.robot] = batch.seq
+        if self.algorithm.uses_peer_data:
+            self._inbox_samples.append((batch.robot, Samples.from_obs(batch)))
+            self.stats.peer_samples += len(batch.t)
+
+    def on_peer_plan(self, plan: Plan, now: float) -> None:
+        if plan.robot == self.robot_id:
+            return
+        previous = self._peers.get(plan.robot)
+        if previous is not None and plan.seq <= previous.plan.seq:
+            return
+        self._peers[plan.robot] = _Peer(plan, now)
+        if previous is None or previous.plan.waypoint != plan.waypoint:
+            self._inbox_plans.append((plan.robot, plan.waypoint))
+
+    def on_peer_left(self, robot: int) -> None:
+        if robot == self.robot_id:
+            return
+        self._peers.pop(robot, None)
+        self._inbox_forget.append(robot)
+
+    # -- control ---------------------------------------------------------------------
+
+    def _pose_fresh(self, now: float) -> bool:
+        return self.pose is not None and now - self.pose_received_at <= self.settings.pose_timeout_s
+
+    def neighbours(self, now: float) -> list[Neighbour]:
+        return [
+            Neighbour(p.plan.robot, p.plan.x, p.plan.y, p.plan.activity == "driving")
+            for p in self._peers.values()
+            if now - p.received_at <= PEER_PLAN_TIMEOUT_S
+        ]
+
+    def step(self, now: float, dt: float) -> StepOutput:
+        """One control period: the wheel command and what to publish now."""
+        v, omega, wants_decision = 0.0, 0.0, False
+        if not self.running:
+            activity: AgentActivity = "stopped" if self.finished else "waiting"
+        elif not self._pose_fresh(now):
+            activity = "stopped"
+            self.stats.stale_pose_stops += 1
+        elif self.deciding:
+            activity = "planning"
+        elif now < self.hold_until:
+            activity = "holding"
+        else:
+            assert self.pose is not None
+            arrived = self.waypoint is None
+            if not arrived and now > self._waypoint_deadline:
+                self.stats.waypoint_timeouts += 1
+                arrived = True
+            if not arrived:
+                nav = self.navigator.command(
+                    self.pose.x, self.pose.y, self.pose.yaw, self.waypoint, dt, self.neighbours(now)
+                )
+                v, omega, arrived = nav.v, nav.omega, nav.arrived
+                activity = "yielding" if nav.yielding else "driving"
+                if nav.yielding:
+                    self.stats.yield_steps += 1
+            if arrived:
+                v, omega = 0.0, 0.0
+                self.waypoint = None
+                activity = "planning"
+                wants_decision = True
+        self._activity = activity
+        obs = self._flush(now, force=wants_decision)
+        plan = self._maybe_plan(now, force=wants_decision)
+        return StepOutput(v, omega, activity, obs, plan, wants_decision)
+
+    def _flush(self, now: float, *, force: bool) -> ObsBatch | None:
+        if not self._batch[0] or (not force and now - self._last_flush < self.settings.obs_flush_s):
+            return None
+        t, x, y, spl = self._batch
+        batch = ObsBatch(robot=self.robot_id, seq=self._obs_seq, t=t, x=x, y=y, spl=spl)
+        self._unsent_own.append(Samples.from_obs(batch))
+        self._batch = ([], [], [], [])
+        self._obs_seq += 1
+        self._last_flush = now
+        self.stats.obs_batches_sent += 1
+        return batch
+
+    def _maybe_plan(self, now: float, *, force: bool) -> Plan | None:
+        if self.pose is None or (not force and now - self._last_plan < self._plan_period):
+            return None
+        self._last_plan = now
+        self._plan_seq += 1
+        return Plan(
+            robot=self.robot_id,
+            seq=self._plan_seq,
+            t=now,
+            x=self.pose.x,
+            y=self.pose.y,
+            yaw=self.pose.yaw,
+            waypoint=self.waypoint,
+            activity=self._activity,
+            algorithm=self.algorithm.name,
+            expected_source=self.expected_source,
+        )
+
+    # -- deciding --------------------------------------------------------------------
+
+    def begin_decision(self, now: float) -> DecisionRequest | None:
+        """Snapshot what the algorithm needs; None when no decision is possible now."""
+        if self.deciding or self.pose is None or not self.running:
+            return None
+        own = Samples.concatenate(self._unsent_own) if self._unsent_own else None
+        request = DecisionRequest(
+            position=(self.pose.x, self.pose.y),
+            t=now,
+            own=own,
+            peer_samples=self._inbox_samples,
+            peer_plans=self._inbox_plans,
+            forgotten=self._inbox_forget,
+        )
+        self._unsent_own = []
+        self._inbox_samples, self._inbox_plans, self._inbox_forget = [], [], []
+        self.deciding = True
+        return request
+
+    def run_decision(self, request: DecisionRequest) -> Proposal:
+        """Tell the algorithm everything new, then ask it. Safe off the control thread."""
+        algorithm = self.algorithm
+        if request.own is not None:
+            algorithm.tell(self.robot_id, request.own)
+        for robot, samples in request.peer_samples:
+            algorithm.tell(robot, samples)
+        for robot, waypoint in request.peer_plans:
+            algorithm.tell_plan(robot, waypoint)
+        for robot in request.forgotten:
+            algorithm.forget(robot)
+        return algorithm.ask(request.position, request.t)
+
+    def finish_decision(self, proposal: Proposal, now: float, *, charge_s: float) -> None:
+        """Adopt a proposal. ``charge_s`` holds the robot still for the planning time spent."""
+        self.deciding = False
+        self.stats.decisions += 1
+        self.stats.decision_wall_s += charge_s
+        self.hold_until = now + charge_s * self.settings.planning_time_charge
+        margin = self.settings.arena_margin_m
+        x, y = proposal.waypoint
+        if not (math.isfinite(x) and math.isfinite(y)):
+            x, y = self.pose.x if self.pose else 0.0, self.pose.y if self.pose else 0.0
+        waypoint = self.arena.clamp(x, y, margin)
+        self.expected_source = proposal.expected_source
+        if self.pose is not None:
+            distance = math.hypot(waypoint[0] - self.pose.x, waypoint[1] - self.pose.y)
+        else:
+            distance = 0.0
+        if distance <= self.settings.waypoint_tolerance_m:
+            self.waypoint = None
+            self.hold_until = max(self.hold_until, now + HOLD_AFTER_NULL_MOVE_S)
+            return
+        self.waypoint = waypoint
+        self._waypoint_deadline = now + 2.0 * distance / self.settings.nominal_speed_mps + 5.0
+        self._last_plan = -math.inf
+
+    def abandon_decision(self) -> None:
+        """The algorithm failed; try again on the next step."""
+        self.deciding = False
+        self.hold_until = -math.inf

@@ -1,0 +1,281 @@
+"""The wire contract: every key expression and message type of a mission, in one place.
+
+Payloads are msgpack-encoded msgspec Structs. Every message carries ``version``, the protocol
+version; a receiver drops a message whose version it does not speak. Decoding happens at
+the edge (``EdgeDecoder``): a payload that does not decode is dropped, counted per key
+and logged at a limited rate, and the process goes on.
+
+Key expressions (``NS`` is the mission namespace, ``ID`` the robot id):
+
+=================================  ============================  ==============
+key                                from -> to                    payload
+=================================  ============================  ==============
+``swarm/NS/robot/ID/pose``         mocap bridge or sim -> agent  ``Pose``
+``swarm/NS/robot/ID/mic``          e-puck bridge or sim -> agent ``MicPacket``
+``swarm/NS/robot/ID/cmd``          agent -> e-puck bridge or sim ``Cmd``
+``swarm/NS/robot/ID/obs``          agent -> peers                ``ObsBatch``
+``swarm/NS/robot/ID/plan``         agent -> peers                ``Plan``
+``swarm/NS/robot/ID/alive``        agent (liveliness token)      none
+``swarm/NS/mission``               supervisor (sim) -> all       ``MissionState``
+``swarm/NS/clock``                 sim -> all (simulated time)   ``Clock``
+=================================  ============================  ==============
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import time
+from collections import Counter
+from collections.abc import Callable
+from typing import Annotated, Generic, Literal, TypeVar
+
+import msgspec
+
+PROTOCOL_VERSION = 1
+KEY_ROOT = "swarm"
+
+_NAMESPACE_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+Amplitude = Annotated[int, msgspec.Meta(ge=0, le=4095)]
+RobotId = Annotated[int, msgspec.Meta(ge=0, le=9999)]
+
+MissionPhase = Literal["waiting", "running", "found", "timeout", "aborted"]
+FINAL_PHASES: frozenset[str] = frozenset({"found", "timeout", "aborted"})
+AgentActivity = Literal["waiting", "driving", "planning", "holding", "yielding", "stopped"]
+
+
+class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=False):
+    """Base of every payload; ``version`` lets old and new processes tell each other apart."""
+
+    version: int = PROTOCOL_VERSION
+
+
+class Pose(Message, frozen=True, kw_only=True):
+    """Planar pose of one robot body: metres and radians, ``t`` in mission seconds."""
+
+    t: float
+    x: float
+    y: float
+    yaw: float
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(value) for value in (self.t, self.x, self.y, self.yaw)):
+            raise ValueError("pose has a non-finite value")
+
+
+class MicPacket(Message, frozen=True, kw_only=True):
+    """The four raw microphone amplitudes (0..4095) in e-puck2 packet order."""
+
+    t: float
+    amplitudes: tuple[Amplitude, Amplitude, Amplitude, Amplitude]
+
+
+class Cmd(Message, frozen=True, kw_only=True):
+    """Body twist for one robot. ``tick`` answers a lockstep clock tick (-1 in real time)."""
+
+    t: float
+    v: float
+    omega: float
+    tick: int = -1
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(value) for value in (self.t, self.v, self.omega)):
+            raise ValueError("cmd has a non-finite value")
+
+
+class ObsBatch(Message, frozen=True, kw_only=True):
+    """Filtered signal samples taken along one robot's trajectory since its last batch.
+
+    ``seq`` counts batches per robot from 0, so receivers can detect gaps.
+    """
+
+    robot: RobotId
+    seq: int
+    t: list[float]
+    x: list[float]
+    y: list[float]
+    spl: list[float]
+
+    def __post_init__(self) -> None:
+        if not len(self.t) == len(self.x) == len(self.y) == len(self.spl):
+            raise ValueError("obs columns differ in length")
+        if not all(math.isfinite(value) for column in (self.x, self.y, self.spl) for value in column):
+            raise ValueError("obs has a non-finite value")
+
+
+class Plan(Message, frozen=True, kw_only=True):
+    """What one agent is doing: where it is, where it goes next, what it believes."""
+
+    robot: RobotId
+    seq: int
+    t: float
+    x: float
+    y: float
+    yaw: float
+    waypoint: tuple[float, float] | None
+    activity: AgentActivity
+    algorithm: str
+    expected_source: tuple[float, float] | None = None
+
+
+class MissionState(Message, frozen=True, kw_only=True):
+    """Phase of the mission as the supervisor sees it; ``who`` is the robot that found it."""
+
+    phase: MissionPhase
+    t: float
+    who: int | None = None
+    reason: str = ""
+
+
+class Clock(Message, frozen=True, kw_only=True):
+    """Simulated time. ``tick`` numbers lockstep steps; agents answer it in ``Cmd.tick``."""
+
+    t: float
+    tick: int
+    lockstep: bool
+
+
+# -- key expressions -------------------------------------------------------------------
+
+
+def check_namespace(namespace: str) -> str:
+    """Return ``namespace`` if it is a single safe key chunk, else raise ``ValueError``."""
+    if not _NAMESPACE_RE.match(namespace):
+        raise ValueError(
+            f"namespace {namespace!r} must be letters, digits, '_', '-' or '.', with no '/'"
+        )
+    return namespace
+
+
+class Keys:
+    """Key expressions of one mission namespace."""
+
+    def __init__(self, namespace: str) -> None:
+        self.namespace = check_namespace(namespace)
+        self.prefix = f"{KEY_ROOT}/{namespace}"
+
+    def robot(self, robot: int | str, leaf: str) -> str:
+        return f"{self.prefix}/robot/{robot}/{leaf}"
+
+    def pose(self, robot: int | str) -> str:
+        return self.robot(robot, "pose")
+
+    def mic(self, robot: int | str) -> str:
+        return self.robot(robot, "mic")
+
+    def cmd(self, robot: int | str) -> str:
+        return self.robot(robot, "cmd")
+
+    def obs(self, robot: int | str) -> str:
+        return self.robot(robot, "obs")
+
+    def plan(self, robot: int | str) -> str:
+        return self.robot(robot, "plan")
+
+    def alive(self, robot: int | str) -> str:
+        return self.robot(robot, "alive")
+
+    @property
+    def mission(self) -> str:
+        return f"{self.prefix}/mission"
+
+    @property
+    def clock(self) -> str:
+        return f"{self.prefix}/clock"
+
+    @property
+    def everything(self) -> str:
+        return f"{self.prefix}/**"
+
+    def robot_id_of(self, key: str) -> int | None:
+        """The robot id in a robot key (``swarm/NS/robot/ID/...``), or None."""
+        parts = key.split("/")
+        if len(parts) >= 5 and parts[2] == "robot":
+            try:
+                return int(parts[3])
+            except ValueError:
+                return None
+        return None
+
+
+# -- encoding and decoding at the edge -----------------------------------------------
+
+_encoder = msgspec.msgpack.Encoder()
+
+M = TypeVar("M", bound=Message)
+
+# Every topic and the message type that travels on it; ``swarm-record`` and the docs use it.
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    "pose": Pose,
+    "mic": MicPacket,
+    "cmd": Cmd,
+    "obs": ObsBatch,
+    "plan": Plan,
+    "mission": MissionState,
+    "clock": Clock,
+}
+
+
+def encode(message: Message) -> bytes:
+    return _encoder.encode(message)
+
+
+class DropCounter:
+    """Counts malformed messages per key and logs them at most once per interval per key."""
+
+    def __init__(self, logger: logging.Logger, interval_s: float = 5.0) -> None:
+        self.logger = logger
+        self.interval_s = interval_s
+        self.counts: Counter[str] = Counter()
+        self._last_log: dict[str, float] = {}
+        self._suppressed: Counter[str] = Counter()
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def drop(self, key: str, why: str) -> None:
+        self.counts[key] += 1
+        now = time.monotonic()
+        last = self._last_log.get(key)
+        if last is not None and now - last < self.interval_s:
+            self._suppressed[key] += 1
+            return
+        suppressed = self._suppressed.pop(key, 0)
+        more = f" (+{suppressed} more since last report)" if suppressed else ""
+        self._last_log[key] = now
+        self.logger.warning("dropped malformed message on %s: %s%s", key, why, more)
+
+
+class EdgeDecoder(Generic[M]):
+    """Decodes one message type; returns None (and counts) for anything it cannot use."""
+
+    def __init__(self, message_type: type[M], drops: DropCounter) -> None:
+        self.message_type = message_type
+        self._decoder = msgspec.msgpack.Decoder(message_type)
+        self._drops = drops
+
+    def decode(self, key: str, payload: bytes) -> M | None:
+        try:
+            message = self._decoder.decode(payload)
+        except (msgspec.DecodeError, msgspec.ValidationError) as error:
+            self._drops.drop(key, f"{self.message_type.__name__}: {error}")
+            return None
+        if message.version != PROTOCOL_VERSION:
+            self._drops.drop(
+                key, f"protocol version {message.version}, expected {PROTOCOL_VERSION}"
+            )
+            return None
+        return message
+
+    def handler(self, on_message: Callable[[str, M], None]) -> Callable[[str, bytes], None]:
+        """Wrap a typed handler into a raw (key, payload) handler."""
+
+        def handle(key: str, payload: bytes) -> None:
+            message = self.decode(key, payload)
+            if message is not None:
+                on_message(key, message)
+
+        return handle

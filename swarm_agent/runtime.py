@@ -1,0 +1,320 @@
+"""Wires one ``AgentCore`` to Zenoh: the only agent module that knows about the network.
+
+Two ways to be driven:
+
+* simulated clock: every ``Clock`` message from ``swarm-sim`` is one control step, and in
+  lockstep the step's ``Cmd`` answers the tick (after any decision made in it, so the
+  simulator waits for the planner and the planning time is charged explicitly);
+* wall clock (the lab): a control thread steps at ``agent.control_rate_hz`` and decisions
+  run on a worker thread so that planning never blocks the control loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import resource
+import threading
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from swarm_agent.clock import Clock, SimulatedClock, WallClock
+from swarm_agent.core import AgentCore, StepOutput
+from swarm_agent.protocol import (
+    Clock as ClockMessage,
+)
+from swarm_agent.protocol import (
+    Cmd,
+    DropCounter,
+    EdgeDecoder,
+    Keys,
+    MicPacket,
+    MissionState,
+    ObsBatch,
+    Plan,
+    Pose,
+    encode,
+)
+from swarm_agent.transport import fast_publisher, liveliness_handler, payload_handler
+
+log = logging.getLogger("swarm_agent")
+
+STOP_REPEATS = 3
+
+
+class AgentNode:
+    """One robot's agent process."""
+
+    def __init__(
+        self,
+        core: AgentCore,
+        keys: Keys,
+        *,
+        simulated_clock: bool,
+        exit_on_end: bool,
+        stats_path: Path | None = None,
+    ) -> None:
+        self.core = core
+        self.keys = keys
+        self.robot_id = core.robot_id
+        self.clock: Clock = SimulatedClock() if simulated_clock else WallClock()
+        self.exit_on_end = exit_on_end
+        self.stats_path = stats_path
+        self.drops = DropCounter(log)
+        self.stop = threading.Event()
+        self._lock = threading.Lock()
+        self._peers: set[int] = set()
+        self._executor: ThreadPoolExecutor | None = None
+        self._decision: Future[Any] | None = None
+        self._last_step_t: float | None = None
+        self._cmd_pub: Any = None
+        self._obs_pub: Any = None
+        self._plan_pub: Any = None
+        self._end_seen_at: float | None = None
+        self._last_out: StepOutput | None = None
+
+    # -- Zenoh callbacks ---------------------------------------------------------------
+
+    def _on_pose(self, _key: str, pose: Pose) -> None:
+        with self._lock:
+            self.core.on_pose(pose, self.clock.now())
+
+    def _on_mic(self, _key: str, packet: MicPacket) -> None:
+        with self._lock:
+            self.core.on_mic(packet, self.clock.now())
+
+    def _on_mission(self, _key: str, state: MissionState) -> None:
+        with self._lock:
+            before = self.core.phase
+            self.core.on_mission(state)
+            after = self.core.phase
+        if before != after:
+            log.info("mission %s at t=%.2f s%s", after, state.t, f" ({state.reason})" if state.reason else "")
+        if self.core.finished and self._end_seen_at is None:
+            self._end_seen_at = time.monotonic()
+            self._send_stop()
+            if self.exit_on_end:
+                self.stop.set()
+
+    def _on_obs(self, key: str, batch: ObsBatch) -> None:
+        if self.keys.robot_id_of(key) != batch.robot:
+            self.drops.drop(key, f"obs claims robot {batch.robot}")
+            return
+        with self._lock:
+            self.core.on_peer_obs(batch)
+
+    def _on_plan(self, key: str, plan: Plan) -> None:
+        if self.keys.robot_id_of(key) != plan.robot:
+            self.drops.drop(key, f"plan claims robot {plan.robot}")
+            return
+        with self._lock:
+            self.core.on_peer_plan(plan, self.clock.now())
+
+    def _on_join(self, key: str) -> None:
+        robot = self.keys.robot_id_of(key)
+        if robot is None or robot == self.robot_id:
+            return
+        if robot not in self._peers:
+            self._peers.add(robot)
+            log.info("peer %d joined (%d peers)", robot, len(self._peers))
+
+    def _on_leave(self, key: str) -> None:
+        robot = self.keys.robot_id_of(key)
+        if robot is None or robot == self.robot_id:
+            return
+        self._peers.discard(robot)
+        with self._lock:
+            self.core.on_peer_left(robot)
+        log.warning("peer %d left (%d peers)", robot, len(self._peers))
+
+    def _on_clock(self, _key: str, message: ClockMessage) -> None:
+        assert isinstance(self.clock, SimulatedClock)
+        if message.tick == self.clock.tick and self._last_out is not None:
+            # A repeated tick (the simulator re-asks while it waits): answer it again.
+            self._publish(self._last_out, message.t, message.tick, commands_only=True)
+            return
+        if not self.clock.advance(message.t, message.tick):
+            return
+        out = self._control_step(message.t, synchronous=message.lockstep)
+        self._last_out = out
+        self._publish(out, message.t, message.tick)
+
+    # -- control -------------------------------------------------------------------------
+
+    def _control_step(self, now: float, *, synchronous: bool) -> StepOutput:
+        dt = 0.0 if self._last_step_t is None else max(0.0, now - self._last_step_t)
+        self._last_step_t = now
+        with self._lock:
+            out = self.core.step(now, dt)
+            request = self.core.begin_decision(now) if out.wants_decision else None
+        if request is None:
+            return out
+        if synchronous:
+            started = time.perf_counter()
+            try:
+                proposal = self.core.run_decision(request)
+            except Exception:
+                log.exception("algorithm %s failed to decide", self.core.algorithm.name)
+                with self._lock:
+                    self.core.abandon_decision()
+                return out
+            elapsed = time.perf_counter() - started
+            with self._lock:
+                self.core.finish_decision(proposal, now, charge_s=elapsed)
+        else:
+            self._decide_in_background(request)
+        return out
+
+    def _decide_in_background(self, request: Any) -> None:
+        assert self._executor is not None
+
+        def work() -> None:
+            started = time.perf_counter()
+            try:
+                proposal = self.core.run_decision(request)
+            except Exception:
+                log.exception("algorithm %s failed to decide", self.core.algorithm.name)
+                with self._lock:
+                    self.core.abandon_decision()
+                return
+            elapsed = time.perf_counter() - started
+            with self._lock:
+                # In the lab the robot stood still while it planned: nothing more to charge.
+                self.core.finish_decision(proposal, self.clock.now(), charge_s=0.0)
+                self.core.stats.decision_wall_s += elapsed
+
+        self._decision = self._executor.submit(work)
+
+    def _publish(
+        self, out: StepOutput, now: float, tick: int, *, commands_only: bool = False
+    ) -> None:
+        self._cmd_pub.put(encode(Cmd(t=now, v=out.v, omega=out.omega, tick=tick)))
+        if commands_only:
+            return
+        if out.obs is not None:
+            self._obs_pub.put(encode(out.obs))
+        if out.plan is not None:
+            self._plan_pub.put(encode(out.plan))
+
+    def _send_stop(self) -> None:
+        if self._cmd_pub is None:
+            return
+        now = self.clock.now()
+        tick = self.clock.tick if isinstance(self.clock, SimulatedClock) else -1
+        for _ in range(STOP_REPEATS):
+            self._cmd_pub.put(encode(Cmd(t=now, v=0.0, omega=0.0, tick=tick)))
+
+    def _wall_loop(self) -> None:
+        period = 1.0 / self.core.settings.control_rate_hz
+        deadline = time.monotonic()
+        while not self.stop.is_set():
+            now = self.clock.now()
+            out = self._control_step(now, synchronous=False)
+            self._publish(out, now, -1)
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay < -period:
+                deadline = time.monotonic()
+            else:
+                self.stop.wait(max(0.0, delay))
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    def run(self, conf: zenoh.Config) -> int:
+        """Run until the mission ends (with ``exit_on_end``) or ``stop`` is set."""
+        keys = self.keys
+        drops = self.drops
+        simulated = isinstance(self.clock, SimulatedClock)
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
+        with zenoh.open(conf) as session:
+            self._cmd_pub = fast_publisher(session, keys.cmd(self.robot_id))
+            self._obs_pub = session.declare_publisher(keys.obs(self.robot_id))
+            self._plan_pub = session.declare_publisher(keys.plan(self.robot_id))
+            subscriptions = [
+                (keys.pose(self.robot_id), EdgeDecoder(Pose, drops).handler(self._on_pose)),
+                (keys.mic(self.robot_id), EdgeDecoder(MicPacket, drops).handler(self._on_mic)),
+                (keys.mission, EdgeDecoder(MissionState, drops).handler(self._on_mission)),
+                (keys.obs("*"), EdgeDecoder(ObsBatch, drops).handler(self._on_obs)),
+                (keys.plan("*"), EdgeDecoder(Plan, drops).handler(self._on_plan)),
+            ]
+            if simulated:
+                subscriptions.append(
+                    (keys.clock, EdgeDecoder(ClockMessage, drops).handler(self._on_clock))
+                )
+            subscribers = [
+                session.declare_subscriber(key, payload_handler(handler))
+                for key, handler in subscriptions
+            ]
+            liveliness = session.liveliness()
+            peers = liveliness.declare_subscriber(
+                keys.alive("*"), liveliness_handler(self._on_join, self._on_leave), history=True
+            )
+            token = liveliness.declare_token(keys.alive(self.robot_id))
+            log.info(
+                "robot %d up: algorithm %s, %s clock, namespace %s",
+                self.robot_id,
+                self.core.algorithm.name,
+                "simulated" if simulated else "wall",
+                keys.namespace,
+            )
+            control: threading.Thread | None = None
+            if not simulated:
+                control = threading.Thread(target=self._wall_loop, name="control", daemon=True)
+                control.start()
+            self._wait(simulated)
+            self.stop.set()
+            if control is not None:
+                control.join(timeout=2.0)
+            self._send_stop()
+            token.undeclare()
+            peers.undeclare()
+            for subscriber in subscribers:
+                subscriber.undeclare()
+        self._executor.shutdown(wait=False, cancel_futures=True)
+        self._write_stats()
+        return 0
+
+    def _wait(self, simulated: bool) -> None:
+        waited = 0
+        while not self.stop.wait(1.0):
+            waited += 1
+            clock = self.clock
+            if isinstance(clock, SimulatedClock) and not clock.started and waited % 10 == 0:
+                log.warning("no simulated clock on %s yet (is swarm-sim running?)", self.keys.clock)
+        if self._end_seen_at is not None:
+            # Give the last messages a moment to leave before the session closes.
+            time.sleep(0.05)
+
+    def _write_stats(self) -> None:
+        stats = self.core.stats
+        report = {
+            "robot": self.robot_id,
+            "algorithm": self.core.algorithm.name,
+            "phase": self.core.phase,
+            "dropped_messages": dict(self.drops.counts),
+            "dropped_total": self.drops.total,
+            "signal_dropped": self.core.pipeline.dropped,
+            "signal_accepted": self.core.pipeline.accepted,
+            "cpu_s": _cpu_seconds(),
+            **dataclasses.asdict(stats),
+        }
+        log.info(
+            "robot %d done: %d decisions, %d samples, %d malformed messages dropped",
+            self.robot_id,
+            stats.decisions,
+            stats.samples,
+            self.drops.total,
+        )
+        if self.stats_path is not None:
+            self.stats_path.parent.mkdir(parents=True, exist_ok=True)
+            self.stats_path.write_text(json.dumps(report, indent=2) + "\n")
+
+
+def _cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime

@@ -1,0 +1,155 @@
+"""Everything Zenoh-specific that several console scripts share.
+
+Like zenoh-python's examples, each program adds the same ``--mode``, ``--connect``,
+``--listen``, ``--zenoh-config`` and ``--no-multicast`` options from one helper and turns
+them into a ``zenoh.Config`` here. The cores never import Zenoh; the runtimes do, through
+this module.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import zenoh
+
+from swarm_agent.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+DEFAULT_NAMESPACE = "lab"
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """The Zenoh options every swarm-search daemon accepts."""
+    group = parser.add_argument_group("network (Zenoh)")
+    group.add_argument(
+        "--namespace",
+        default=None,
+        help=f"mission namespace: keys are swarm/NS/... (default: {DEFAULT_NAMESPACE!r})",
+    )
+    group.add_argument(
+        "--mode", choices=("peer", "client"), default="peer", help="Zenoh session mode"
+    )
+    group.add_argument(
+        "--connect",
+        "-e",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
+    )
+    group.add_argument(
+        "--listen",
+        "-l",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+    )
+    group.add_argument(
+        "--zenoh-config", metavar="FILE", help="a Zenoh JSON5 configuration file to start from"
+    )
+    group.add_argument(
+        "--no-multicast",
+        action="store_true",
+        help="disable multicast scouting (peers are then found through --connect and gossip)",
+    )
+    group.add_argument(
+        "--lease-ms",
+        type=int,
+        default=None,
+        help="transport lease: how fast a hung peer is declared gone (Zenoh default 10000)",
+    )
+
+
+def _check_endpoint(endpoint: str) -> str:
+    if "/" not in endpoint:
+        raise ConfigError("--connect/--listen", f"{endpoint!r} is not an endpoint like tcp/HOST:PORT")
+    return endpoint
+
+
+def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
+    """Build the session configuration from the shared options."""
+    if args.zenoh_config:
+        try:
+            conf = zenoh.Config.from_file(args.zenoh_config)
+        except Exception as error:  # zenoh raises its own ZError type
+            raise ConfigError("--zenoh-config", f"{args.zenoh_config}: {error}") from None
+    else:
+        conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(args.mode))
+    if args.connect:
+        endpoints = [_check_endpoint(e) for e in args.connect]
+        conf.insert_json5("connect/endpoints", json.dumps(endpoints))
+    if args.listen:
+        endpoints = [_check_endpoint(e) for e in args.listen]
+        conf.insert_json5("listen/endpoints", json.dumps(endpoints))
+    if args.no_multicast:
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    if args.lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", str(args.lease_ms))
+        conf.insert_json5("transport/link/tx/keep_alive", "4")
+    return conf
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    """Open a session, turning Zenoh's errors into one readable line."""
+    try:
+        return zenoh.open(conf)
+    except Exception as error:
+        raise ConfigError("zenoh", f"cannot open a session: {error}") from None
+
+
+def payload_handler(
+    handle: Callable[[str, bytes], None], *, on_error: Callable[[BaseException], None] | None = None
+) -> Callable[[zenoh.Sample], None]:
+    """Adapt a (key, payload) handler to a Zenoh subscriber callback.
+
+    An exception escaping a handler would be printed by Zenoh and lost; here it is logged
+    with its key, and the subscriber keeps running.
+    """
+
+    def callback(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            handle(key, sample.payload.to_bytes())
+        except Exception as error:
+            log.exception("handler for %s failed", key)
+            if on_error is not None:
+                on_error(error)
+
+    return callback
+
+
+def liveliness_handler(
+    on_join: Callable[[str], None], on_leave: Callable[[str], None]
+) -> Callable[[zenoh.Sample], None]:
+    """Adapt join/leave handlers to a liveliness subscriber callback."""
+
+    def callback(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                on_leave(key)
+            else:
+                on_join(key)
+        except Exception:
+            log.exception("liveliness handler for %s failed", key)
+
+    return callback
+
+
+def fast_publisher(session: zenoh.Session, key: str) -> Any:
+    """A publisher for control-loop traffic: sent at once, never silently dropped."""
+    return session.declare_publisher(
+        key, congestion_control=zenoh.CongestionControl.BLOCK, express=False
+    )
+
+
+def endpoints_summary(args: argparse.Namespace) -> str:
+    parts: Sequence[str] = [*(f"connect {e}" for e in args.connect), *(f"listen {e}" for e in args.listen)]
+    return ", ".join(parts) or "multicast scouting"
