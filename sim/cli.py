@@ -31,10 +31,14 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument("--config", metavar="FILE", help="mission file (TOML)")
-    parser.add_argument("--case", metavar="NAME", help="case of the mission file to run (default: first)")
+    parser.add_argument(
+        "--case", metavar="NAME", help="case of the mission file to run (default: first)"
+    )
     parser.add_argument("--robots", type=int, help="number of robots (overrides the file)")
     parser.add_argument("--seed", type=int, help="world seed (overrides the file)")
-    parser.add_argument("--noise", choices=NOISE_VARIANTS, help="noise variant (overrides the file)")
+    parser.add_argument(
+        "--noise", choices=NOISE_VARIANTS, help="noise variant (overrides the file)"
+    )
     parser.add_argument("--clock", choices=("lockstep", "realtime"), help="overrides sim.clock")
     parser.add_argument("--speedup", type=float, help="real-time factor for --clock realtime")
     parser.add_argument("--summary", metavar="FILE", type=Path, help="write the outcome as JSON")
@@ -45,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def resolve(args: argparse.Namespace) -> tuple[MissionFile, Case, int, int]:
-    """Apply the command-line overrides to the mission file; returns (mission, case, robots, seed)."""
+    """Apply the command-line overrides: returns (mission, case, robots, seed)."""
     mission = load_mission(args.config) if args.config else MissionFile()
     if args.case:
         case = mission.case(args.case)
@@ -58,14 +62,14 @@ def resolve(args: argparse.Namespace) -> tuple[MissionFile, Case, int, int]:
         raise ConfigError("--robots", "must be between 1 and 64")
     sim = mission.sim
     if args.clock:
-        sim = replace(sim, clock=args.clock)  # type: ignore[arg-type]
+        sim = replace(sim, clock=args.clock)
     if args.speedup is not None:
         if args.speedup <= 0:
             raise ConfigError("--speedup", "must be positive")
-        sim = replace(sim, speedup=args.speedup)  # type: ignore[arg-type]
+        sim = replace(sim, speedup=args.speedup)
     source = mission.source
     if args.noise:
-        source = replace(source, noise=args.noise)  # type: ignore[arg-type]
+        source = replace(source, noise=args.noise)
     mission = replace(mission, sim=sim, source=source)
     seed = mission.mission.seed if args.seed is None else args.seed
     return mission, case, robots, seed

@@ -34,11 +34,17 @@ from swarm_agent.protocol import (
     EdgeDecoder,
     Keys,
     MicPacket,
+    MissionPhase,
     MissionState,
     Pose,
     encode,
 )
-from swarm_agent.transport import fast_publisher, liveliness_handler, payload_handler
+from swarm_agent.transport import (
+    fast_publisher,
+    liveliness_handler,
+    open_session,
+    payload_handler,
+)
 
 log = logging.getLogger("sim")
 
@@ -71,7 +77,7 @@ class SimNode:
         self.robots = [body.robot for body in world.robots]
         self.drops = DropCounter(log)
         self.stop = threading.Event()
-        self.phase = "waiting"
+        self.phase: MissionPhase = "waiting"
         self.reason = ""
         self.tick = 0
         self.tick_timeouts = 0
@@ -84,6 +90,7 @@ class SimNode:
         self._lagging: set[int] = set()
         self._pubs: dict[str, Any] = {}
         self._last_state_wall = 0.0
+        self._waiting_for = -1
 
     # -- callbacks ---------------------------------------------------------------------
 
@@ -98,7 +105,8 @@ class SimNode:
                 self._answers[robot][cmd.tick] = (cmd.v, cmd.omega)
                 if cmd.tick >= self.tick - 1:
                     self._lagging.discard(robot)
-            self._cv.notify_all()
+                if cmd.tick == self._waiting_for or self._waiting_for < 0:
+                    self._cv.notify_all()
 
     def _on_join(self, key: str) -> None:
         robot = self.keys.robot_id_of(key)
@@ -134,7 +142,9 @@ class SimNode:
         if not force and now - self._last_state_wall < STATE_REPEAT_WALL_S:
             return
         self._last_state_wall = now
-        state = MissionState(phase=self.phase, t=self.world.t, who=self.world.who, reason=self.reason)  # type: ignore[arg-type]
+        state = MissionState(
+            phase=self.phase, t=self.world.t, who=self.world.who, reason=self.reason
+        )
         self._pubs["mission"].put(encode(state))
 
     # -- the loop --------------------------------------------------------------------------
@@ -153,8 +163,10 @@ class SimNode:
                     world.set_command(robot, *answer)
                     continue
                 latest = self._latest.get(robot)
-                if latest is not None and world.t - latest[2] <= timeout and (
-                    need is None or robot in self._lagging
+                if (
+                    latest is not None
+                    and world.t - latest[2] <= timeout
+                    and (need is None or robot in self._lagging)
                 ):
                     world.set_command(robot, latest[0], latest[1])
                 else:
@@ -169,25 +181,31 @@ class SimNode:
         retransmit = time.monotonic() + RETRANSMIT_WALL_S
 
         def answered() -> bool:
-            return all(
-                need in self._answers[r] for r in self._alive if r not in self._lagging
-            )
+            return all(need in self._answers[r] for r in self._alive if r not in self._lagging)
 
         with self._cv:
+            self._waiting_for = need
             while not answered() and not self.stop.is_set():
                 now = time.monotonic()
                 if now >= deadline:
-                    late = sorted(r for r in self._alive - self._lagging if need not in self._answers[r])
+                    late = sorted(
+                        r for r in self._alive - self._lagging if need not in self._answers[r]
+                    )
                     self._lagging.update(late)
                     self.tick_timeouts += 1
-                    log.warning("tick %d: agents %s did not answer in time; not waiting for them", need, late)
-                    return
+                    log.warning(
+                        "tick %d: agents %s did not answer in time; not waiting for them",
+                        need,
+                        late,
+                    )
+                    break
                 if now >= retransmit:
                     retransmit = now + RETRANSMIT_WALL_S
                     self._pubs["clock"].put(
                         encode(Clock(t=self.world.t, tick=self.tick, lockstep=True))
                     )
                 self._cv.wait(timeout=min(deadline, retransmit) - now)
+            self._waiting_for = -1
 
     def _wait_for_agents(self) -> bool:
         deadline = time.monotonic() + self.mission.sim.wait_for_agents_s
@@ -244,7 +262,7 @@ class SimNode:
 
     def run(self, conf: zenoh.Config) -> int:
         keys = self.keys
-        with zenoh.open(conf) as session:
+        with open_session(conf) as session:
             for robot in self.robots:
                 self._pubs[f"pose{robot}"] = fast_publisher(session, keys.pose(robot))
                 self._pubs[f"mic{robot}"] = fast_publisher(session, keys.mic(robot))

@@ -42,7 +42,9 @@ class AmplitudeCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=Tr
         try:
             raw = Path(path).read_bytes()
         except OSError as error:
-            raise ConfigError("agent.calibration.file", f"cannot read {path}: {error.strerror}") from None
+            raise ConfigError(
+                "agent.calibration.file", f"cannot read {path}: {error.strerror}"
+            ) from None
         try:
             calibration = msgspec.json.decode(raw, type=cls)
         except (msgspec.DecodeError, msgspec.ValidationError, json.JSONDecodeError) as error:

@@ -46,7 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="follow swarm-sim's clock (sim, default) or the wall clock (wall: the lab)",
     )
     parser.add_argument(
-        "--exit-on-end", action="store_true", help="exit when the mission is found, timed out or aborted"
+        "--exit-on-end",
+        action="store_true",
+        help="exit when the mission is found, timed out or aborted",
     )
     parser.add_argument("--stats", metavar="FILE", type=Path, help="write counters as JSON at exit")
     parser.add_argument("--list-algorithms", action="store_true", help="list installed algorithms")
@@ -101,7 +103,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarm-agent: error: {error}", file=sys.stderr)
         return 2
     node = AgentNode(
-        core, keys, simulated_clock=args.clock == "sim", exit_on_end=args.exit_on_end, stats_path=args.stats
+        core,
+        keys,
+        simulated_clock=args.clock == "sim",
+        exit_on_end=args.exit_on_end,
+        stats_path=args.stats,
     )
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 import msgspec
 
@@ -248,9 +248,12 @@ def load_mission(path: str | Path) -> MissionFile:
     return parse_mission(data, source=str(path))
 
 
-def replace(mission: MissionFile, **sections: Any) -> MissionFile:
-    """A copy of ``mission`` with whole sections swapped (structs are frozen)."""
-    return msgspec.structs.replace(mission, **sections)
+S = TypeVar("S", bound=msgspec.Struct)
+
+
+def replace(struct: S, **changes: Any) -> S:
+    """A copy of a (frozen) settings struct with some fields changed."""
+    return msgspec.structs.replace(struct, **changes)
 
 
 def to_toml_dict(mission: MissionFile) -> dict[str, Any]:

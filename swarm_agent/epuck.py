@@ -1,8 +1,10 @@
 """e-puck2 constants shared by the agent, the simulator and the bridges.
 
-Numbers from GCtronic's documentation and the paper (DESIGN sections 6 and 8). The
-microphone index ``k`` follows the order of the sensor packet (bytes 71, 73, 75, 77);
-its angle and inset are those the paper lists for the same index.
+Numbers from GCtronic's documentation and the paper (DESIGN sections 6 and 8).
+Microphone tuples follow the order of the sensor packet (bytes 71, 73, 75, 77: right,
+left, back, front). The paper lists angles from the forward direction, counter-clockwise
+(3.5 front, 75 left, 285 right, 180 back) with insets (0.35, 0.35, 1.25, 0.2) cm; here
+they are re-ordered to packet order, so right sits at 285 degrees with a 1.25 cm inset.
 """
 
 from __future__ import annotations
@@ -20,9 +22,9 @@ METRES_PER_STEP = math.pi * WHEEL_DIAMETER_M / STEPS_PER_REV
 MAX_WHEEL_SPEED_MPS = MAX_STEPS_PER_S * METRES_PER_STEP  # about 0.1417 m/s
 
 MIC_NAMES = ("right", "left", "back", "front")
-MIC_ANGLES_DEG = (3.5, 75.0, 285.0, 180.0)
+MIC_ANGLES_DEG = (285.0, 75.0, 180.0, 3.5)
 MIC_BODY_RADIUS_CM = 3.5
-MIC_INSET_CM = (0.35, 0.35, 1.25, 0.2)
+MIC_INSET_CM = (1.25, 0.35, 0.2, 0.35)
 MIC_MAX_AMPLITUDE = 4095
 
 

@@ -7,6 +7,9 @@ said about themselves, and gets a body twist back. The rules (DESIGN section 5):
   (|bearing error| <= 60 degrees), slower when close; stop within the tolerance.
 - A peer closer than the safe distance and in front (within +-75 degrees of the heading) is
   negotiated: if both robots are moving, the lower id yields (stands still).
+- Yielding has a limit (``yield_patience_s``): a peer of higher id may be unable to pass
+  because its own waypoint lies behind us, and both would wait forever. Once the patience
+  is used up the lower id steers too, until no moving peer of higher id is in front.
 - The higher id, or anyone facing a peer that stands still, steers around it at half speed:
   it turns away from the side of its course the peer is on and follows the tangent of a
   circle around the peer (bending outwards when close) until the peer no longer lies
@@ -43,6 +46,9 @@ STEER_SPEED_FACTOR = 0.5
 
 STEER_OUTWARD_RAD = math.radians(30.0)
 """How far beyond the tangent the steering course bends away at contact distance."""
+
+YIELD_PATIENCE_S = 5.0
+"""After yielding this long without the way clearing, steer around instead."""
 
 
 def wrap_angle(angle: float) -> float:
@@ -141,18 +147,27 @@ class _Seen:
 class Navigator:
     """Turns (pose, waypoint, peers) into a twist for robot ``robot_id``; one per robot."""
 
-    def __init__(self, settings: AgentSettings, robot_id: int) -> None:
+    def __init__(
+        self,
+        settings: AgentSettings,
+        robot_id: int,
+        *,
+        yield_patience_s: float = YIELD_PATIENCE_S,
+    ) -> None:
         self.settings = settings
         self.robot_id = robot_id
+        self.yield_patience_s = yield_patience_s
         self.heading = Pid(settings.heading, settings.max_omega_rps, angular=True)
         self.speed = Pid(settings.speed, settings.nominal_speed_mps)
         self._waypoint: tuple[float, float] | None = None
         self._steering = False
+        self._yielded_s = 0.0
 
     def reset(self) -> None:
         """Forget the controllers' state (e.g. after a pose timeout)."""
         self.heading.reset()
         self.speed.reset()
+        self._yielded_s = 0.0
 
     def command(  # noqa: PLR0917 - the public signature mirrors the control loop's data
         self,
@@ -183,7 +198,11 @@ class Navigator:
         course = math.atan2(dy, dx)
         seen = [self._see(peer, x, y, yaw, course) for peer in neighbours]
         if self._must_yield(neighbours, seen):
-            return NavCommand(v=0.0, omega=0.0, arrived=False, yielding=True)
+            if self._yielded_s < self.yield_patience_s:
+                self._yielded_s += max(dt, 0.0)
+                return NavCommand(v=0.0, omega=0.0, arrived=False, yielding=True)
+        else:
+            self._yielded_s = 0.0
 
         obstacle = self._in_the_way(neighbours, seen, distance)
         if (obstacle is not None) != self._steering:
@@ -241,7 +260,10 @@ class Navigator:
     def _in_the_way(
         self, neighbours: Sequence[Neighbour], seen: Sequence[_Seen], to_waypoint: float
     ) -> _Seen | None:
-        """The nearest close peer in front or on our course, nearer than the waypoint."""
+        """The nearest close peer in front or on our course, nearer than the waypoint.
+
+        Peers we would yield to count too: we only get here once patience has run out.
+        """
         safe = self.settings.safe_distance_m
         nearest: _Seen | None = None
         for peer, rel in zip(neighbours, seen, strict=True):

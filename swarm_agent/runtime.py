@@ -40,7 +40,12 @@ from swarm_agent.protocol import (
     Pose,
     encode,
 )
-from swarm_agent.transport import fast_publisher, liveliness_handler, payload_handler
+from swarm_agent.transport import (
+    fast_publisher,
+    liveliness_handler,
+    open_session,
+    payload_handler,
+)
 
 log = logging.getLogger("swarm_agent")
 
@@ -94,7 +99,12 @@ class AgentNode:
             self.core.on_mission(state)
             after = self.core.phase
         if before != after:
-            log.info("mission %s at t=%.2f s%s", after, state.t, f" ({state.reason})" if state.reason else "")
+            log.info(
+                "mission %s at t=%.2f s%s",
+                after,
+                state.t,
+                f" ({state.reason})" if state.reason else "",
+            )
         if self.core.finished and self._end_seen_at is None:
             self._end_seen_at = time.monotonic()
             self._send_stop()
@@ -231,7 +241,7 @@ class AgentNode:
         drops = self.drops
         simulated = isinstance(self.clock, SimulatedClock)
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
-        with zenoh.open(conf) as session:
+        with open_session(conf) as session:
             self._cmd_pub = fast_publisher(session, keys.cmd(self.robot_id))
             self._obs_pub = session.declare_publisher(keys.obs(self.robot_id))
             self._plan_pub = session.declare_publisher(keys.plan(self.robot_id))

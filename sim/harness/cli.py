@@ -28,7 +28,9 @@ log = logging.getLogger("swarm_mission")
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swarm-mission",
-        description="Run search missions headless: one swarm-sim and one swarm-agent process per robot.",
+        description=(
+            "Run search missions headless: one swarm-sim and one swarm-agent process per robot."
+        ),
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -67,7 +69,9 @@ def _check(args: argparse.Namespace, mission: MissionFile) -> tuple[str, int, st
     algorithm = args.algorithm or mission.mission.algorithm
     known = registry.available()
     if algorithm not in known:
-        raise ConfigError("--algorithm", f"unknown algorithm {algorithm!r}; installed: {', '.join(sorted(known))}")
+        raise ConfigError(
+            "--algorithm", f"unknown algorithm {algorithm!r}; installed: {', '.join(sorted(known))}"
+        )
     runs = mission.mission.runs if args.runs is None else args.runs
     if runs < 1:
         raise ConfigError("--runs", "must be 1 or more")
@@ -116,7 +120,9 @@ def run_command(args: argparse.Namespace) -> int:
             outcome = run_mission(spec, out, stop)
             result = outcome.result
             if outcome.summary:
-                png = plot_trajectories(outcome.summary, result, mission, Path(result["dir"]) / "trajectories.png")
+                png = plot_trajectories(
+                    outcome.summary, result, mission, Path(result["dir"]) / "trajectories.png"
+                )
                 result["plot"] = str(png)
             results.append(result)
             _write_results(out, results)

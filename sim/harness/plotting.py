@@ -8,10 +8,10 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.patches import Circle, Rectangle  # noqa: E402
+import matplotlib.pyplot as plt
+from matplotlib.patches import Circle, Rectangle
 
-from swarm_agent.config import MissionFile  # noqa: E402
+from swarm_agent.config import MissionFile
 
 
 def plot_trajectories(
@@ -31,10 +31,10 @@ def plot_trajectories(
     )
     source = summary.get("source")
     if source:
-        ax.add_patch(
-            Circle(source, mission.mission.success_radius_m, color="tab:red", alpha=0.15)
+        ax.add_patch(Circle(source, mission.mission.success_radius_m, color="tab:red", alpha=0.15))
+        ax.plot(
+            *source, marker="*", color="tab:red", markersize=16, linestyle="none", label="source"
         )
-        ax.plot(*source, marker="*", color="tab:red", markersize=16, linestyle="none", label="source")
     for robot, track in enumerate(summary.get("trajectories", [])):
         if not track:
             continue
@@ -46,7 +46,8 @@ def plot_trajectories(
     outcome = result.get("outcome", "?")
     time_s = summary.get("mission_time_s", float("nan"))
     ax.set_title(
-        f"{result.get('case')} · {result.get('algorithm')} · {result.get('noise')} · run {result.get('run')}\n"
+        f"{result.get('case')} · {result.get('algorithm')} · {result.get('noise')}"
+        f" · run {result.get('run')}\n"
         f"{outcome} at {time_s:.1f} s (ideal {result.get('ideal_time_s', float('nan')):.1f} s)",
         fontsize=9,
     )

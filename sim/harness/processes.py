@@ -7,6 +7,7 @@ so that even a SIGKILLed harness takes its children with it.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import logging
 import os
@@ -105,7 +106,5 @@ def stop_all(children: Sequence[Child], *, grace_s: float = 3.0) -> None:
 
 
 def _signal(child: Child, signum: signal.Signals) -> None:
-    try:
+    with contextlib.suppress(ProcessLookupError):
         os.killpg(child.process.pid, signum)
-    except ProcessLookupError:
-        pass

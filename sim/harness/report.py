@@ -38,7 +38,9 @@ def summarise(results: Iterable[dict[str, Any]]) -> list[Row]:
     for (case, algorithm, noise), runs in groups.items():
         times = [float(r["mission_time_s"]) for r in runs]
         ratios = [float(r["time_ratio"]) for r in runs if r.get("time_ratio") is not None]
-        ideals = [float(r["ideal_time_s"]) for r in runs if r.get("ideal_time_s") == r.get("ideal_time_s")]
+        ideals = [
+            float(r["ideal_time_s"]) for r in runs if r.get("ideal_time_s") == r.get("ideal_time_s")
+        ]
         rows.append(
             Row(
                 case=case,

@@ -94,7 +94,9 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
                 *zenoh_common,
                 *spec.extra_agent_args,
             ]  # fmt: skip
-            children.append(spawn(f"swarm-agent {robot}", agent_cmd, run_dir / f"agent-{robot}.log"))
+            children.append(
+                spawn(f"swarm-agent {robot}", agent_cmd, run_dir / f"agent-{robot}.log")
+            )
         interrupted = _wait(children, spec, stop)
     finally:
         stop_all(children)
@@ -107,7 +109,9 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
         phase = "aborted"
     reason = summary.get("reason", "")
     if not summary:
-        reason = "simulator crashed" if sim_child and sim_child.returncode not in (0, None) else reason
+        reason = (
+            "simulator crashed" if sim_child and sim_child.returncode not in (0, None) else reason
+        )
         reason = reason or "no simulator summary"
         if sim_child is not None:
             log.error("simulator gave no summary; last lines of its log:\n%s", sim_child.tail())
@@ -163,7 +167,9 @@ def _wait(children: list[Child], spec: RunSpec, stop: threading.Event) -> bool:
             code = agent.returncode
             if code is not None and code != 0 and agent.name not in reported:
                 reported.add(agent.name)
-                log.warning("%s exited with code %s; the swarm goes on:\n%s", agent.name, code, agent.tail())
+                log.warning(
+                    "%s exited with code %s; the swarm goes on:\n%s", agent.name, code, agent.tail()
+                )
     # The simulator ended the mission; agents leave by themselves on the final state.
     agent_deadline = time.monotonic() + AGENT_EXIT_GRACE_S
     while any(a.returncode is None for a in agents) and time.monotonic() < agent_deadline:

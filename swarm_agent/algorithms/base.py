@@ -155,7 +155,8 @@ class SearchAlgorithm(abc.ABC):
 
     - one instance per robot and mission, created with this robot's ``AlgorithmContext``
       and a validated instance of ``Params``;
-    - calls from one thread only, never concurrently;
+    - one call at a time, never concurrently (the runtime may call from a worker thread
+      so that planning does not stall the control loop, so keep no thread-local state);
     - ``tell`` with this robot's own samples (``robot == context.robot_id``) as they are
       taken, and, when ``uses_peer_data`` is true, with each peer's samples as they arrive
       (possibly late, out of order between peers, never duplicated);

@@ -127,6 +127,18 @@ def test_lower_id_yields_to_a_moving_higher_id_in_front() -> None:
     assert not cmd.arrived
 
 
+def test_yielding_has_limited_patience() -> None:
+    """A higher id that cannot pass (its waypoint is behind us) must not freeze us forever."""
+    nav = Navigator(SETTINGS, robot_id=1, yield_patience_s=1.0)
+    stuck = Neighbour(robot=2, x=0.1, y=0.0, moving=True)
+    flags = [nav.command(0.0, 0.0, 0.0, (1.0, 0.0), DT, [stuck]).yielding for _ in range(100)]
+    assert all(flags[:50])
+    assert not any(flags[51:])
+    # Once the way is clear the patience is restored.
+    nav.command(0.0, 0.0, 0.0, (1.0, 0.0), DT, [])
+    assert nav.command(0.0, 0.0, 0.0, (1.0, 0.0), DT, [stuck]).yielding
+
+
 def test_higher_id_steers_around_at_half_speed() -> None:
     free = Navigator(SETTINGS, robot_id=2).command(0.0, 0.0, 0.0, (1.0, 0.0), DT, [])
     on_left = Neighbour(robot=1, x=0.12, y=0.02, moving=True)

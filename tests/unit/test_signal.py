@@ -8,7 +8,7 @@ import pytest
 
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import SignalSettings
-from swarm_agent.epuck import MIC_BODY_RADIUS_CM, MIC_INSET_CM
+from swarm_agent.epuck import MIC_BODY_RADIUS_CM
 from swarm_agent.signal import (
     CENTRE_WEIGHTS,
     OutlierFilter,
@@ -19,15 +19,20 @@ from swarm_agent.signal import (
 )
 
 
+PAPER_INSETS_CM = (0.35, 0.35, 1.25, 0.2)  # paper order: front, left, right, back
+PACKET_INDEX_OF_PAPER_K = (3, 1, 0, 2)  # packet order: right, left, back, front
+
+
 def _paper_phi(sens: list[float]) -> float:
-    """The paper's expression, written out term by term."""
-    r, d = MIC_BODY_RADIUS_CM, MIC_INSET_CM
+    """The paper's expression, written out term by term; ``sens`` is in packet order."""
+    r, d = MIC_BODY_RADIUS_CM, PAPER_INSETS_CM
+    paper = [sens[PACKET_INDEX_OF_PAPER_K[k]] for k in range(4)]
     denominator = 2 * r / (r - d[0]) + r / (r - d[2]) + r / (r - d[3])
-    return sum(sens[k] * r / (r - d[k]) / denominator for k in range(4))
+    return sum(paper[k] * r / (r - d[k]) / denominator for k in range(4))
 
 
 def test_weights_follow_the_paper_formula() -> None:
-    r, d = 3.5, (0.35, 0.35, 1.25, 0.2)
+    r, d = 3.5, (1.25, 0.35, 0.2, 0.35)  # packet order: right, left, back, front
     raw = [r / (r - dk) for dk in d]
     assert mic_weights() == pytest.approx(raw)
     denominator = 2 * raw[0] + raw[2] + raw[3]
