@@ -18,7 +18,6 @@ from swarm_agent.signal import (
     weighted_centre_amplitude,
 )
 
-
 PAPER_INSETS_CM = (0.35, 0.35, 1.25, 0.2)  # paper order: front, left, right, back
 PACKET_INDEX_OF_PAPER_K = (3, 1, 0, 2)  # packet order: right, left, back, front
 
@@ -35,7 +34,7 @@ def test_weights_follow_the_paper_formula() -> None:
     r, d = 3.5, (1.25, 0.35, 0.2, 0.35)  # packet order: right, left, back, front
     raw = [r / (r - dk) for dk in d]
     assert mic_weights() == pytest.approx(raw)
-    denominator = 2 * raw[0] + raw[2] + raw[3]
+    denominator = 2 * raw[3] + raw[0] + raw[2]  # paper: 2*w_front + w_right + w_back
     weights = CENTRE_WEIGHTS
     assert weights == pytest.approx([w / denominator for w in raw])
     assert sum(weights) == pytest.approx(1.0)
