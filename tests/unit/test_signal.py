@@ -38,9 +38,9 @@ def test_weights_follow_the_paper_formula() -> None:
     weights = CENTRE_WEIGHTS
     assert weights == pytest.approx([w / denominator for w in raw])
     assert sum(weights) == pytest.approx(1.0)
-    # The deepest-set microphone (back, 1.25 cm) counts most, the front one least.
-    assert max(weights) == weights[2]
-    assert min(weights) == weights[3]
+    # The deepest-set microphone (right, 1.25 cm) counts most, the back one (0.2 cm) least.
+    assert max(weights) == weights[0]
+    assert min(weights) == weights[2]
 
 
 @pytest.mark.parametrize("value", [0.0, 1.0, 123.0, 4095.0])
