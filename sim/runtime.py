@@ -91,6 +91,7 @@ class SimNode:
         self._pubs: dict[str, Any] = {}
         self._last_state_wall = 0.0
         self._waiting_for = -1
+        self._sensor_cache: tuple[int, list[tuple[str, bytes]]] | None = None
 
     # -- callbacks ---------------------------------------------------------------------
 
@@ -127,15 +128,25 @@ class SimNode:
     # -- publishing ----------------------------------------------------------------------
 
     def _publish_sensors(self, tick: int, *, with_mic: bool) -> None:
-        world = self.world
-        t = world.t
-        for robot in self.robots:
-            if with_mic:
-                amplitudes = world.mic_packet(robot)
-                self._pubs[f"mic{robot}"].put(encode(MicPacket(t=t, amplitudes=amplitudes)))
-            x, y, yaw = world.pose(robot)
-            self._pubs[f"pose{robot}"].put(encode(Pose(t=t, x=x, y=y, yaw=yaw)))
-        self._pubs["clock"].put(encode(Clock(t=t, tick=tick, lockstep=self.lockstep)))
+        """Publish the sensors of ``tick``; a repeated tick re-sends the same bytes.
+
+        Drawing a fresh microphone packet for every repetition of the start handshake
+        would advance the noise RNG by a timing-dependent amount and break repeatability.
+        """
+        if self._sensor_cache is None or self._sensor_cache[0] != tick:
+            world = self.world
+            t = world.t
+            payloads: list[tuple[str, bytes]] = []
+            for robot in self.robots:
+                if with_mic:
+                    amplitudes = world.mic_packet(robot)
+                    payloads.append((f"mic{robot}", encode(MicPacket(t=t, amplitudes=amplitudes))))
+                x, y, yaw = world.pose(robot)
+                payloads.append((f"pose{robot}", encode(Pose(t=t, x=x, y=y, yaw=yaw))))
+            payloads.append(("clock", encode(Clock(t=t, tick=tick, lockstep=self.lockstep))))
+            self._sensor_cache = (tick, payloads)
+        for name, payload in self._sensor_cache[1]:
+            self._pubs[name].put(payload)
 
     def _publish_state(self, *, force: bool = False) -> None:
         now = time.monotonic()

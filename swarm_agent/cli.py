@@ -58,7 +58,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def build_core(robot_id: int, mission: MissionFile, algorithm_name: str, seed: int) -> AgentCore:
+def build_core(
+    robot_id: int,
+    mission: MissionFile,
+    algorithm_name: str,
+    seed: int,
+    *,
+    simulated_clock: bool = True,
+) -> AgentCore:
     settings = mission.agent
     if settings.calibration.file:
         calibration = AmplitudeCalibration.load(settings.calibration.file)
@@ -77,7 +84,10 @@ def build_core(robot_id: int, mission: MissionFile, algorithm_name: str, seed: i
     )
     params = mission.algorithms.get(algorithm_name, {})
     algorithm = registry.create(algorithm_name, context, params)
-    return AgentCore(robot_id, settings, mission.arena, algorithm, calibration)
+    peer_delay = settings.peer_delay_s if simulated_clock else 0.0
+    return AgentCore(
+        robot_id, settings, mission.arena, algorithm, calibration, peer_delay_s=peer_delay
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -96,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
         mission = load_mission(args.config) if args.config else MissionFile()
         algorithm_name = args.algorithm or mission.mission.algorithm
         seed = mission.mission.seed if args.seed is None else args.seed
-        core = build_core(args.id, mission, algorithm_name, seed)
+        core = build_core(
+            args.id, mission, algorithm_name, seed, simulated_clock=args.clock == "sim"
+        )
         keys = Keys(args.namespace or DEFAULT_NAMESPACE)
         conf = zenoh_config(args)
     except (SwarmSearchError, ValueError) as error:

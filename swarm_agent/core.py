@@ -90,6 +90,8 @@ class AgentCore:
         arena: Arena,
         algorithm: SearchAlgorithm,
         calibration: AmplitudeCalibration,
+        *,
+        peer_delay_s: float = 0.0,
     ) -> None:
         self.robot_id = robot_id
         self.settings = settings
@@ -123,6 +125,8 @@ class AgentCore:
         self._inbox_samples: list[tuple[int, Samples]] = []
         self._inbox_plans: list[tuple[int, tuple[float, float] | None]] = []
         self._inbox_forget: list[int] = []
+        self.peer_delay_s = peer_delay_s
+        self._held: list[tuple[float, int, int, ObsBatch | Plan]] = []
 
     # -- events ----------------------------------------------------------------------
 
@@ -158,8 +162,12 @@ class AgentCore:
         self.stats.samples += 1
 
     def on_peer_obs(self, batch: ObsBatch) -> None:
+        """Hold a peer's batch until ``stamp + peer_delay_s`` (see ``_release_held``)."""
         if batch.robot == self.robot_id or not batch.t:
             return
+        self._hold(batch.stamp, batch.robot, batch.seq, batch)
+
+    def _accept_obs(self, batch: ObsBatch) -> None:
         last = self._peer_seq.get(batch.robot, -1)
         if batch.seq <= last:
             return
@@ -173,6 +181,39 @@ class AgentCore:
     def on_peer_plan(self, plan: Plan, now: float) -> None:
         if plan.robot == self.robot_id:
             return
+        self._hold(plan.t, plan.robot, plan.seq, plan)
+
+    def _hold(self, stamp: float, robot: int, seq: int, message: ObsBatch | Plan) -> None:
+        if self.peer_delay_s <= 0.0:
+            self._accept(message, stamp)
+            return
+        self._held.append((stamp + self.peer_delay_s, robot, seq, message))
+
+    def _release_held(self, now: float) -> None:
+        """Apply held peer messages that are due, in a fixed order.
+
+        With a simulated clock, peers' messages race the simulator's ticks; applying each
+        at its sender's time plus a fixed delay, sorted by (due time, robot, seq), makes a
+        lockstep run independent of delivery timing, hence repeatable from its seed.
+        """
+        if not self._held:
+            return
+        due = [h for h in self._held if h[0] <= now]
+        if not due:
+            return
+        self._held = [h for h in self._held if h[0] > now]
+        for when, _robot, _seq, message in sorted(
+            due, key=lambda h: (h[0], h[1], h[2], type(h[3]).__name__)
+        ):
+            self._accept(message, when)
+
+    def _accept(self, message: ObsBatch | Plan, when: float) -> None:
+        if isinstance(message, ObsBatch):
+            self._accept_obs(message)
+        else:
+            self._accept_plan(message, when)
+
+    def _accept_plan(self, plan: Plan, now: float) -> None:
         previous = self._peers.get(plan.robot)
         if previous is not None and plan.seq <= previous.plan.seq:
             return
@@ -195,11 +236,12 @@ class AgentCore:
         return [
             Neighbour(p.plan.robot, p.plan.x, p.plan.y, p.plan.activity == "driving")
             for p in self._peers.values()
-            if now - p.received_at <= PEER_PLAN_TIMEOUT_S
+            if now - p.received_at <= PEER_PLAN_TIMEOUT_S + self.peer_delay_s
         ]
 
     def step(self, now: float, dt: float) -> StepOutput:
         """One control period: the wheel command and what to publish now."""
+        self._release_held(now)
         v, omega, wants_decision = 0.0, 0.0, False
         if not self.running:
             activity: AgentActivity = "stopped" if self.finished else "waiting"
@@ -238,7 +280,7 @@ class AgentCore:
         if not self._batch[0] or (not force and now - self._last_flush < self.settings.obs_flush_s):
             return None
         t, x, y, spl = self._batch
-        batch = ObsBatch(robot=self.robot_id, seq=self._obs_seq, t=t, x=x, y=y, spl=spl)
+        batch = ObsBatch(robot=self.robot_id, seq=self._obs_seq, stamp=now, t=t, x=x, y=y, spl=spl)
         self._unsent_own.append(Samples.from_obs(batch))
         self._batch = ([], [], [], [])
         self._obs_seq += 1

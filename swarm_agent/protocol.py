@@ -88,11 +88,13 @@ class Cmd(Message, frozen=True, kw_only=True):
 class ObsBatch(Message, frozen=True, kw_only=True):
     """Filtered signal samples taken along one robot's trajectory since its last batch.
 
-    ``seq`` counts batches per robot from 0, so receivers can detect gaps.
+    ``seq`` counts batches per robot from 0, so receivers can detect gaps; ``stamp`` is
+    the mission time at which the batch was sent.
     """
 
     robot: RobotId
     seq: int
+    stamp: float
     t: list[float]
     x: list[float]
     y: list[float]

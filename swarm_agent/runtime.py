@@ -82,16 +82,43 @@ class AgentNode:
         self._plan_pub: Any = None
         self._end_seen_at: float | None = None
         self._last_out: StepOutput | None = None
+        self._simulated = simulated_clock
+        self._early: list[Pose | MicPacket] = []
 
     # -- Zenoh callbacks ---------------------------------------------------------------
 
     def _on_pose(self, _key: str, pose: Pose) -> None:
         with self._lock:
-            self.core.on_pose(pose, self.clock.now())
+            if self._simulated and pose.t > self.clock.now():
+                self._early.append(pose)
+            else:
+                self.core.on_pose(pose, self.clock.now())
 
     def _on_mic(self, _key: str, packet: MicPacket) -> None:
         with self._lock:
-            self.core.on_mic(packet, self.clock.now())
+            if self._simulated and packet.t > self.clock.now():
+                self._early.append(packet)
+            else:
+                self.core.on_mic(packet, self.clock.now())
+
+    def _release_early(self, now: float) -> None:
+        """Hand over sensor messages stamped up to ``now``, in arrival order.
+
+        With lag_ticks = 1 the simulator may publish tick k+1 before this agent handled
+        tick k; a pose from the future must wait for its tick, or the run would depend on
+        thread timing.
+        """
+        if not self._early:
+            return
+        keep: list[Pose | MicPacket] = []
+        for message in self._early:
+            if message.t > now:
+                keep.append(message)
+            elif isinstance(message, Pose):
+                self.core.on_pose(message, now)
+            else:
+                self.core.on_mic(message, now)
+        self._early = keep
 
     def _on_mission(self, _key: str, state: MissionState) -> None:
         with self._lock:
@@ -148,8 +175,10 @@ class AgentNode:
             # A repeated tick (the simulator re-asks while it waits): answer it again.
             self._publish(self._last_out, message.t, message.tick, commands_only=True)
             return
-        if not self.clock.advance(message.t, message.tick):
-            return
+        with self._lock:
+            if not self.clock.advance(message.t, message.tick):
+                return
+            self._release_early(message.t)
         out = self._control_step(message.t, synchronous=message.lockstep)
         self._last_out = out
         self._publish(out, message.t, message.tick)

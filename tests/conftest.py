@@ -1,0 +1,23 @@
+"""Shared fixtures. This directory is on ``sys.path`` (rootdir conftest), so test modules
+can ``import helpers``."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from helpers import free_tcp_port, unique_namespace
+
+
+@pytest.fixture
+def namespace(request: pytest.FixtureRequest) -> str:
+    """A Zenoh namespace no other test (or parallel run on this host) uses."""
+    name = re.sub(r"[^A-Za-z0-9]", "", request.node.name)[:24]
+    return unique_namespace("t", name)
+
+
+@pytest.fixture
+def port() -> int:
+    """A free loopback TCP port for this test's simulator."""
+    return free_tcp_port()

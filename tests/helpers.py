@@ -1,0 +1,322 @@
+"""Shared helpers of the process-level tests: spawning, ports, files, processes by namespace.
+
+Every child is started with ``subprocess.Popen`` from the console scripts next to the
+running interpreter, with its own log file, and is tracked by a ``Processes`` group that
+kills whatever is still running when the test ends (``with Processes() as procs: ...``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sim.harness.ports import free_tcp_port, unique_namespace
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+__all__ = [
+    "BIN",
+    "ROOT",
+    "Proc",
+    "Processes",
+    "agent_command",
+    "agents_by_id",
+    "child_env",
+    "cleanup_namespace",
+    "cmdline",
+    "free_tcp_port",
+    "kill_namespace",
+    "processes_with",
+    "read_json",
+    "run_script",
+    "script",
+    "sim_command",
+    "unique_namespace",
+    "wait_for",
+    "wait_for_text",
+    "write_mission",
+]
+
+
+def script(name: str) -> str:
+    """Path of one of the project's console scripts in the running environment."""
+    path = BIN / name
+    assert path.exists(), f"console script {name} is not installed next to {sys.executable}"
+    return str(path)
+
+
+def child_env(**extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")
+    env["PYTHONUNBUFFERED"] = "1"
+    env.update(extra)
+    return env
+
+
+def run_script(
+    argv: Sequence[str], *, timeout: float = 60.0, cwd: Path | None = None
+) -> subprocess.CompletedProcess[str]:
+    """Run a command to its end (killed after ``timeout``) and capture its output."""
+    return subprocess.run(
+        list(argv),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+        env=child_env(),
+        stdin=subprocess.DEVNULL,
+        check=False,
+    )
+
+
+# -- mission files -------------------------------------------------------------------------
+
+
+def write_mission(
+    path: Path,
+    *,
+    robots: int = 4,
+    time_limit_s: float = 30.0,
+    algorithm: str = "random-walk",
+    seed: int = 1,
+    cases: Sequence[tuple[str, Any, tuple[float, float]]] = (("A", (0.0, 0.0), (0.85, 0.85)),),
+    success_radius_m: float = 0.2,
+    extra: str = "",
+) -> Path:
+    """Write a small mission file; ``cases`` are (name, start, source) triples."""
+    lines = [
+        "[mission]",
+        'name = "test"',
+        f"robots = {robots}",
+        f"time_limit_s = {float(time_limit_s)}",
+        f"success_radius_m = {float(success_radius_m)}",
+        f'algorithm = "{algorithm}"',
+        f"seed = {seed}",
+        "",
+    ]
+    for name, start, source in cases:
+        start_toml = '"random"' if start == "random" else f"[{start[0]}, {start[1]}]"
+        lines += [
+            "[[cases]]",
+            f'name = "{name}"',
+            f"start = {start_toml}",
+            f"source = [{source[0]}, {source[1]}]",
+            "",
+        ]
+    path.write_text("\n".join(lines) + "\n" + extra)
+    return path
+
+
+def sim_command(
+    config: Path, *, port: int, namespace: str, summary: Path, extra: Sequence[str] = ()
+) -> list[str]:
+    return [
+        script("swarm-sim"),
+        "--config", str(config),
+        "--listen", f"tcp/127.0.0.1:{port}",
+        "--no-multicast",
+        "--namespace", namespace,
+        "--summary", str(summary),
+        *extra,
+    ]  # fmt: skip
+
+
+def agent_command(
+    robot: int,
+    config: Path,
+    *,
+    port: int,
+    namespace: str,
+    stats: Path,
+    algorithm: str = "random-walk",
+    extra: Sequence[str] = (),
+) -> list[str]:
+    return [
+        script("swarm-agent"),
+        "--id", str(robot),
+        "--config", str(config),
+        "--connect", f"tcp/127.0.0.1:{port}",
+        "--listen", "tcp/127.0.0.1:0",
+        "--no-multicast",
+        "--namespace", namespace,
+        "--exit-on-end",
+        "--stats", str(stats),
+        "--algorithm", algorithm,
+        *extra,
+    ]  # fmt: skip
+
+
+# -- child processes ---------------------------------------------------------------------------
+
+
+@dataclass
+class Proc:
+    name: str
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self.popen.poll()
+
+    def log(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def wait(self, timeout: float) -> int:
+        """The exit code; raises ``subprocess.TimeoutExpired`` after ``timeout`` seconds."""
+        return self.popen.wait(timeout=timeout)
+
+    def signal(self, signum: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(self.popen.pid, signum)
+
+    def describe(self, lines: int = 25) -> str:
+        tail = "\n".join(self.log().splitlines()[-lines:])
+        return f"--- {self.name} (pid {self.pid}, exit {self.returncode}) ---\n{tail}"
+
+
+class Processes:
+    """A group of children that is killed (SIGKILL, by pid) when the ``with`` block ends."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.children: list[Proc] = []
+
+    def spawn(self, name: str, argv: Sequence[str], *, log_name: str | None = None) -> Proc:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log_path = self.log_dir / (log_name or f"{name.replace(' ', '-')}.log")
+        with log_path.open("wb") as log_file:
+            popen = subprocess.Popen(
+                list(argv),
+                stdin=subprocess.DEVNULL,
+                stdout=log_file,
+                stderr=subprocess.STDOUT,
+                env=child_env(),
+                start_new_session=True,
+            )
+        proc = Proc(name, popen, log_path)
+        self.children.append(proc)
+        return proc
+
+    def wait_all(self, timeout: float) -> dict[str, int | None]:
+        """Wait until every child has exited or ``timeout`` passed; exit codes by name."""
+        deadline = time.monotonic() + timeout
+        for child in self.children:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                child.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+        return {child.name: child.returncode for child in self.children}
+
+    def describe(self) -> str:
+        return "\n".join(child.describe() for child in self.children)
+
+    def kill_all(self) -> None:
+        for child in self.children:
+            if child.popen.poll() is None:
+                child.signal(signal.SIGKILL)
+        for child in self.children:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                child.popen.wait(timeout=10.0)
+
+    def __enter__(self) -> Processes:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.kill_all()
+
+
+# -- waiting and looking -----------------------------------------------------------------------
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float, interval: float = 0.05) -> Any:
+    """Poll ``predicate`` until it returns something truthy (returned) or ``timeout`` passes
+    (returns the last falsy value)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value or time.monotonic() >= deadline:
+            return value
+        time.sleep(interval)
+
+
+def wait_for_text(path: Path, text: str, timeout: float) -> bool:
+    def found() -> bool:
+        try:
+            return text in path.read_text(errors="replace")
+        except OSError:
+            return False
+
+    return bool(wait_for(found, timeout))
+
+
+def read_json(path: Path) -> Any:
+    return json.loads(path.read_text())
+
+
+def cmdline(pid: int) -> list[str]:
+    """The argument vector of a live process (empty for a zombie or a vanished one)."""
+    try:
+        raw = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return []
+    return [part.decode(errors="replace") for part in raw.split(b"\0") if part]
+
+
+def processes_with(text: str) -> dict[int, list[str]]:
+    """Live processes (other than this one) whose command line contains ``text``."""
+    found: dict[int, list[str]] = {}
+    own = os.getpid()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == own:
+            continue
+        argv = cmdline(int(entry.name))
+        if any(text in arg for arg in argv):
+            found[int(entry.name)] = argv
+    return found
+
+
+def kill_namespace(namespace: str) -> None:
+    """SIGKILL, one pid at a time, every process a test started with this namespace."""
+    for pid in processes_with(namespace):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.kill(pid, signal.SIGKILL)
+
+
+def agents_by_id(processes: dict[int, list[str]]) -> dict[int, int]:
+    """Robot id -> pid of every ``swarm-agent --id N`` among ``processes``."""
+    agents: dict[int, int] = {}
+    for pid, argv in processes.items():
+        is_agent = any(Path(arg).name == "swarm-agent" for arg in argv) or (
+            "-m" in argv and "swarm_agent.cli" in argv
+        )
+        if is_agent and "--id" in argv:
+            index = argv.index("--id")
+            if index + 1 < len(argv):
+                agents[int(argv[index + 1])] = pid
+    return agents
+
+
+@contextlib.contextmanager
+def cleanup_namespace(namespace: str) -> Iterator[None]:
+    """Whatever happens in the block, no process of ``namespace`` survives it."""
+    try:
+        yield
+    finally:
+        kill_namespace(namespace)
