@@ -85,7 +85,11 @@ class SimNode:
         self.finished_wall: float | None = None
         self._cv = threading.Condition()
         self._alive: set[int] = set()
-        self._answers: dict[int, dict[int, tuple[float, float]]] = {r: {} for r in self.robots}
+        self._answers: dict[int, dict[int, tuple[float, float, int, int]]] = {
+            r: {} for r in self.robots
+        }
+        self._sent: dict[int, tuple[int, int]] = {r: (0, 0) for r in self.robots}
+        self._peers_seen: dict[int, int] = {}
         self._latest: dict[int, tuple[float, float, float]] = {}
         self._lagging: set[int] = set()
         self._pubs: dict[str, Any] = {}
@@ -102,8 +106,12 @@ class SimNode:
             return
         with self._cv:
             self._latest[robot] = (cmd.v, cmd.omega, self.world.t)
+            self._peers_seen[robot] = cmd.peers
             if cmd.tick >= 0:
-                self._answers[robot][cmd.tick] = (cmd.v, cmd.omega)
+                # The first answer to a tick wins: a repeat may carry later counts.
+                self._answers[robot].setdefault(
+                    cmd.tick, (cmd.v, cmd.omega, cmd.obs_sent, cmd.plans_sent)
+                )
                 if cmd.tick >= self.tick - 1:
                     self._lagging.discard(robot)
                 if cmd.tick == self._waiting_for or self._waiting_for < 0:
@@ -143,10 +151,22 @@ class SimNode:
                     payloads.append((f"mic{robot}", encode(MicPacket(t=t, amplitudes=amplitudes))))
                 x, y, yaw = world.pose(robot)
                 payloads.append((f"pose{robot}", encode(Pose(t=t, x=x, y=y, yaw=yaw))))
-            payloads.append(("clock", encode(Clock(t=t, tick=tick, lockstep=self.lockstep))))
+            payloads.append(("clock", self._clock_payload(tick, mic=with_mic)))
             self._sensor_cache = (tick, payloads)
         for name, payload in self._sensor_cache[1]:
             self._pubs[name].put(payload)
+
+    def _clock_payload(self, tick: int, *, mic: bool) -> bytes:
+        sent = [(robot, *self._sent[robot]) for robot in self.robots]
+        clock = Clock(
+            t=self.world.t,
+            tick=tick,
+            lockstep=self.lockstep,
+            sent=sent,
+            phase=self.phase,
+            mic=mic,
+        )
+        return encode(clock)
 
     def _publish_state(self, *, force: bool = False) -> None:
         now = time.monotonic()
@@ -171,7 +191,8 @@ class SimNode:
                     continue
                 answer = self._answers[robot].get(need) if need is not None else None
                 if answer is not None:
-                    world.set_command(robot, *answer)
+                    world.set_command(robot, answer[0], answer[1])
+                    self._sent[robot] = (answer[2], answer[3])
                     continue
                 latest = self._latest.get(robot)
                 if (
@@ -212,9 +233,10 @@ class SimNode:
                     break
                 if now >= retransmit:
                     retransmit = now + RETRANSMIT_WALL_S
-                    self._pubs["clock"].put(
-                        encode(Clock(t=self.world.t, tick=self.tick, lockstep=True))
-                    )
+                    if self._sensor_cache is not None:
+                        for name, payload in self._sensor_cache[1]:
+                            if name == "clock":
+                                self._pubs["clock"].put(payload)
                 self._cv.wait(timeout=min(deadline, retransmit) - now)
             self._waiting_for = -1
 
@@ -226,8 +248,11 @@ class SimNode:
             self._publish_sensors(0, with_mic=True)
             self._publish_state()
             with self._cv:
-                ready = self._alive >= everyone and (
-                    not self.lockstep or all(0 in self._answers[r] for r in everyone)
+                others = len(everyone) - 1
+                ready = (
+                    self._alive >= everyone
+                    and all(self._peers_seen.get(r, -1) >= others for r in everyone)
+                    and (not self.lockstep or all(0 in self._answers[r] for r in everyone))
                 )
                 if ready:
                     return True
@@ -235,11 +260,15 @@ class SimNode:
             if time.monotonic() > deadline:
                 missing = sorted(everyone - self._alive)
                 silent = sorted(r for r in everyone if 0 not in self._answers[r])
-                self.reason = (
-                    f"agents {missing} never came up"
-                    if missing
-                    else f"agents {silent} never answered the clock"
+                alone = sorted(
+                    r for r in everyone if self._peers_seen.get(r, -1) < len(everyone) - 1
                 )
+                if missing:
+                    self.reason = f"agents {missing} never came up"
+                elif alone:
+                    self.reason = f"agents {alone} never saw all their peers (network?)"
+                else:
+                    self.reason = f"agents {silent} never answered the clock"
                 log.error("aborting: %s", self.reason)
                 return False
         return False

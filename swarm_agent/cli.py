@@ -84,9 +84,8 @@ def build_core(
     )
     params = mission.algorithms.get(algorithm_name, {})
     algorithm = registry.create(algorithm_name, context, params)
-    peer_delay = settings.peer_delay_s if simulated_clock else 0.0
     return AgentCore(
-        robot_id, settings, mission.arena, algorithm, calibration, peer_delay_s=peer_delay
+        robot_id, settings, mission.arena, algorithm, calibration, barriers=simulated_clock
     )
 
 

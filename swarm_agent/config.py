@@ -146,8 +146,7 @@ class AgentSettings(_Section, frozen=True):
     pose_timeout_s: Positive = 0.25
     plan_rate_hz: Positive = 5.0
     obs_flush_s: Positive = 1.0
-    planning_time_charge: NonNegative = 1.0
-    peer_delay_s: Annotated[float, msgspec.Meta(ge=0, le=5)] = 0.1
+    planning_time_charge: NonNegative = 0.0
     arena_margin_m: NonNegative = 0.05
     heading: PidGains = PidGains(kp=4.0, ki=0.0, kd=0.05)
     speed: PidGains = PidGains(kp=1.5)

@@ -13,6 +13,7 @@ a pending decision all give a zero command.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
@@ -77,6 +78,7 @@ class AgentStats:
     yield_steps: int = 0
     obs_gaps: int = 0
     waypoint_timeouts: int = 0
+    barrier_timeouts: int = 0
     extra: dict[str, int] = field(default_factory=dict)
 
 
@@ -91,7 +93,7 @@ class AgentCore:
         algorithm: SearchAlgorithm,
         calibration: AmplitudeCalibration,
         *,
-        peer_delay_s: float = 0.0,
+        barriers: bool = False,
     ) -> None:
         self.robot_id = robot_id
         self.settings = settings
@@ -111,6 +113,7 @@ class AgentCore:
 
         self._waypoint_deadline = math.inf
         self._last_sample_t = -math.inf
+        self._last_mic_t = -math.inf
         self._sample_period = 1.0 / settings.sample_rate_hz
         self._batch: tuple[list[float], list[float], list[float], list[float]] = ([], [], [], [])
         self._unsent_own: list[Samples] = []
@@ -125,8 +128,10 @@ class AgentCore:
         self._inbox_samples: list[tuple[int, Samples]] = []
         self._inbox_plans: list[tuple[int, tuple[float, float] | None]] = []
         self._inbox_forget: list[int] = []
-        self.peer_delay_s = peer_delay_s
-        self._held: list[tuple[float, int, int, ObsBatch | Plan]] = []
+        self.barriers = barriers
+        self._held_obs: dict[int, dict[int, ObsBatch]] = {}
+        self._held_plans: dict[int, dict[int, Plan]] = {}
+        self._gone: set[int] = set()
 
     # -- events ----------------------------------------------------------------------
 
@@ -150,6 +155,9 @@ class AgentCore:
         self.pose_received_at = now
 
     def on_mic(self, packet: MicPacket, now: float) -> None:
+        if packet.t <= self._last_mic_t:
+            return  # a repeated packet must not weigh twice in the filters
+        self._last_mic_t = packet.t
         spl = self.pipeline.process(packet.amplitudes)
         if spl is None or not self.running or not self._pose_fresh(now):
             return
@@ -162,10 +170,69 @@ class AgentCore:
         self.stats.samples += 1
 
     def on_peer_obs(self, batch: ObsBatch) -> None:
-        """Hold a peer's batch until ``stamp + peer_delay_s`` (see ``_release_held``)."""
+        """A peer's batch: used at once, or held for the next barrier (see ``release``)."""
         if batch.robot == self.robot_id or not batch.t:
             return
-        self._hold(batch.stamp, batch.robot, batch.seq, batch)
+        if self.barriers:
+            self._held_obs.setdefault(batch.robot, {})[batch.seq] = batch
+        else:
+            self._accept_obs(batch)
+
+    def on_peer_plan(self, plan: Plan, now: float) -> None:
+        if plan.robot == self.robot_id:
+            return
+        if self.barriers:
+            self._held_plans.setdefault(plan.robot, {})[plan.seq] = plan
+        else:
+            self._accept_plan(plan, now)
+
+    def missing_for(self, sent: Sequence[tuple[int, int, int]]) -> int:
+        """How many peer messages named by a barrier have not arrived yet."""
+        missing = 0
+        for robot, obs_sent, plans_sent in sent:
+            if robot == self.robot_id or robot in self._gone:
+                continue
+            have_obs = self._held_obs.get(robot, {})
+            next_obs = self._peer_seq.get(robot, -1) + 1
+            missing += sum(1 for seq in range(next_obs, obs_sent) if seq not in have_obs)
+            have_plans = self._held_plans.get(robot, {})
+            previous = self._peers.get(robot)
+            next_plan = previous.plan.seq + 1 if previous is not None else 1
+            missing += sum(1 for seq in range(next_plan, plans_sent + 1) if seq not in have_plans)
+        return missing
+
+    def release(self, sent: Sequence[tuple[int, int, int]], now: float) -> None:
+        """Apply exactly the peer messages a barrier names, by robot then sequence number.
+
+        With a simulated clock, peers' messages race the simulator's ticks on other
+        links. The simulator tells, with each tick, how many obs batches and plans every
+        agent had sent when it answered an earlier tick; applying exactly those makes a
+        lockstep run independent of delivery timing, hence repeatable from its seed.
+        """
+        for robot, obs_sent, plans_sent in sorted(sent):
+            held_obs = self._held_obs.get(robot)
+            if held_obs:
+                for seq in sorted(s for s in held_obs if s < obs_sent):
+                    self._accept_obs(held_obs.pop(seq))
+            held_plans = self._held_plans.get(robot)
+            if held_plans:
+                for seq in sorted(s for s in held_plans if s <= plans_sent):
+                    self._accept_plan(held_plans.pop(seq), now)
+
+    def release_all(self, now: float) -> None:
+        """Apply everything held (a simulator running in real time sends no barriers)."""
+        robots = set(self._held_obs) | set(self._held_plans)
+        if robots:
+            big = 1 << 62
+            self.release([(robot, big, big) for robot in robots], now)
+
+    @property
+    def obs_sent(self) -> int:
+        return self._obs_seq
+
+    @property
+    def plans_sent(self) -> int:
+        return self._plan_seq
 
     def _accept_obs(self, batch: ObsBatch) -> None:
         last = self._peer_seq.get(batch.robot, -1)
@@ -177,41 +244,6 @@ class AgentCore:
         if self.algorithm.uses_peer_data:
             self._inbox_samples.append((batch.robot, Samples.from_obs(batch)))
             self.stats.peer_samples += len(batch.t)
-
-    def on_peer_plan(self, plan: Plan, now: float) -> None:
-        if plan.robot == self.robot_id:
-            return
-        self._hold(plan.t, plan.robot, plan.seq, plan)
-
-    def _hold(self, stamp: float, robot: int, seq: int, message: ObsBatch | Plan) -> None:
-        if self.peer_delay_s <= 0.0:
-            self._accept(message, stamp)
-            return
-        self._held.append((stamp + self.peer_delay_s, robot, seq, message))
-
-    def _release_held(self, now: float) -> None:
-        """Apply held peer messages that are due, in a fixed order.
-
-        With a simulated clock, peers' messages race the simulator's ticks; applying each
-        at its sender's time plus a fixed delay, sorted by (due time, robot, seq), makes a
-        lockstep run independent of delivery timing, hence repeatable from its seed.
-        """
-        if not self._held:
-            return
-        due = [h for h in self._held if h[0] <= now]
-        if not due:
-            return
-        self._held = [h for h in self._held if h[0] > now]
-        for when, _robot, _seq, message in sorted(
-            due, key=lambda h: (h[0], h[1], h[2], type(h[3]).__name__)
-        ):
-            self._accept(message, when)
-
-    def _accept(self, message: ObsBatch | Plan, when: float) -> None:
-        if isinstance(message, ObsBatch):
-            self._accept_obs(message)
-        else:
-            self._accept_plan(message, when)
 
     def _accept_plan(self, plan: Plan, now: float) -> None:
         previous = self._peers.get(plan.robot)
@@ -225,6 +257,7 @@ class AgentCore:
         if robot == self.robot_id:
             return
         self._peers.pop(robot, None)
+        self._gone.add(robot)
         self._inbox_forget.append(robot)
 
     # -- control ---------------------------------------------------------------------
@@ -236,12 +269,11 @@ class AgentCore:
         return [
             Neighbour(p.plan.robot, p.plan.x, p.plan.y, p.plan.activity == "driving")
             for p in self._peers.values()
-            if now - p.received_at <= PEER_PLAN_TIMEOUT_S + self.peer_delay_s
+            if now - p.received_at <= PEER_PLAN_TIMEOUT_S
         ]
 
     def step(self, now: float, dt: float) -> StepOutput:
         """One control period: the wheel command and what to publish now."""
-        self._release_held(now)
         v, omega, wants_decision = 0.0, 0.0, False
         if not self.running:
             activity: AgentActivity = "stopped" if self.finished else "waiting"
@@ -289,6 +321,8 @@ class AgentCore:
         return batch
 
     def _maybe_plan(self, now: float, *, force: bool) -> Plan | None:
+        if not self.running and not self.finished:
+            return None  # peers may not be listening yet; the first plan comes with the start
         if self.pose is None or (not force and now - self._last_plan < self._plan_period):
             return None
         self._last_plan = now

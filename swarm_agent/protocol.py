@@ -73,12 +73,21 @@ class MicPacket(Message, frozen=True, kw_only=True):
 
 
 class Cmd(Message, frozen=True, kw_only=True):
-    """Body twist for one robot. ``tick`` answers a lockstep clock tick (-1 in real time)."""
+    """Body twist for one robot. ``tick`` answers a lockstep clock tick (-1 in real time).
+
+    ``obs_sent`` and ``plans_sent`` count the obs batches and plans the agent had
+    published before this command; the simulator relays them in ``Clock.sent``.
+    ``peers`` is how many peer agents this agent sees; the simulator starts a mission
+    only once every agent sees all the others, so no early message is lost.
+    """
 
     t: float
     v: float
     omega: float
     tick: int = -1
+    obs_sent: int = 0
+    plans_sent: int = 0
+    peers: int = -1
 
     def __post_init__(self) -> None:
         if not all(math.isfinite(value) for value in (self.t, self.v, self.omega)):
@@ -134,11 +143,21 @@ class MissionState(Message, frozen=True, kw_only=True):
 
 
 class Clock(Message, frozen=True, kw_only=True):
-    """Simulated time. ``tick`` numbers lockstep steps; agents answer it in ``Cmd.tick``."""
+    """Simulated time. ``tick`` numbers lockstep steps; agents answer it in ``Cmd.tick``.
+
+    ``sent`` is a barrier: (robot, obs_sent, plans_sent) from the commands the simulator
+    applied last. Before handling the tick, an agent waits for and applies exactly those
+    peer messages, which makes a lockstep run repeatable whatever the delivery timing.
+    ``phase`` repeats the mission phase so that the tick it starts on is exact too;
+    ``mic`` says whether microphone packets were published with this tick.
+    """
 
     t: float
     tick: int
     lockstep: bool
+    sent: list[tuple[int, int, int]] = []
+    phase: MissionPhase | None = None
+    mic: bool = False
 
 
 # -- key expressions -------------------------------------------------------------------

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import queue
 import resource
 import threading
 import time
@@ -50,6 +51,7 @@ from swarm_agent.transport import (
 log = logging.getLogger("swarm_agent")
 
 STOP_REPEATS = 3
+BARRIER_TIMEOUT_S = 2.0
 
 
 class AgentNode:
@@ -72,7 +74,9 @@ class AgentNode:
         self.stats_path = stats_path
         self.drops = DropCounter(log)
         self.stop = threading.Event()
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
+        self._arrived = threading.Condition(self._lock)
+        self._ticks: queue.SimpleQueue[ClockMessage] = queue.SimpleQueue()
         self._peers: set[int] = set()
         self._executor: ThreadPoolExecutor | None = None
         self._decision: Future[Any] | None = None
@@ -88,37 +92,47 @@ class AgentNode:
     # -- Zenoh callbacks ---------------------------------------------------------------
 
     def _on_pose(self, _key: str, pose: Pose) -> None:
-        with self._lock:
-            if self._simulated and pose.t > self.clock.now():
+        with self._arrived:
+            if self._simulated:
                 self._early.append(pose)
+                self._arrived.notify_all()
             else:
                 self.core.on_pose(pose, self.clock.now())
 
     def _on_mic(self, _key: str, packet: MicPacket) -> None:
-        with self._lock:
-            if self._simulated and packet.t > self.clock.now():
+        with self._arrived:
+            if self._simulated:
                 self._early.append(packet)
+                self._arrived.notify_all()
             else:
                 self.core.on_mic(packet, self.clock.now())
 
-    def _release_early(self, now: float) -> None:
-        """Hand over sensor messages stamped up to ``now``, in arrival order.
+    def _have_sensors(self, message: ClockMessage) -> bool:
+        pose = any(isinstance(m, Pose) and m.t >= message.t for m in self._early)
+        mic = not message.mic or any(
+            isinstance(m, MicPacket) and m.t >= message.t for m in self._early
+        )
+        return pose and mic
 
-        With lag_ticks = 1 the simulator may publish tick k+1 before this agent handled
-        tick k; a pose from the future must wait for its tick, or the run would depend on
-        thread timing.
+    def _release_early(self, now: float) -> None:
+        """Hand over sensor messages stamped up to ``now``, in time order.
+
+        Zenoh delivers each subscriber's samples in order but not in order across
+        subscribers, and with lag_ticks = 1 the simulator may publish tick k+1 before this
+        agent handled tick k. So, with a simulated clock, poses and microphone packets
+        wait in a buffer for the tick they belong to.
         """
         if not self._early:
             return
-        keep: list[Pose | MicPacket] = []
-        for message in self._early:
-            if message.t > now:
-                keep.append(message)
-            elif isinstance(message, Pose):
+        due = [m for m in self._early if m.t <= now]
+        self._early = [m for m in self._early if m.t > now]
+        # Poses before microphone packets of the same time: a sample takes the pose of
+        # its own tick, whichever subscriber happened to deliver first.
+        for message in sorted(due, key=lambda m: (m.t, isinstance(m, MicPacket))):
+            if isinstance(message, Pose):
                 self.core.on_pose(message, now)
             else:
                 self.core.on_mic(message, now)
-        self._early = keep
 
     def _on_mission(self, _key: str, state: MissionState) -> None:
         with self._lock:
@@ -142,15 +156,17 @@ class AgentNode:
         if self.keys.robot_id_of(key) != batch.robot:
             self.drops.drop(key, f"obs claims robot {batch.robot}")
             return
-        with self._lock:
+        with self._arrived:
             self.core.on_peer_obs(batch)
+            self._arrived.notify_all()
 
     def _on_plan(self, key: str, plan: Plan) -> None:
         if self.keys.robot_id_of(key) != plan.robot:
             self.drops.drop(key, f"plan claims robot {plan.robot}")
             return
-        with self._lock:
+        with self._arrived:
             self.core.on_peer_plan(plan, self.clock.now())
+            self._arrived.notify_all()
 
     def _on_join(self, key: str) -> None:
         robot = self.keys.robot_id_of(key)
@@ -170,18 +186,66 @@ class AgentNode:
         log.warning("peer %d left (%d peers)", robot, len(self._peers))
 
     def _on_clock(self, _key: str, message: ClockMessage) -> None:
-        assert isinstance(self.clock, SimulatedClock)
-        if message.tick == self.clock.tick and self._last_out is not None:
+        # Handled on the control thread: a barrier wait or a decision must never hold
+        # one of Zenoh's threads, which deliver the very messages being waited for.
+        self._ticks.put(message)
+
+    def _tick_loop(self) -> None:
+        while not self.stop.is_set():
+            try:
+                message = self._ticks.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            self._handle_tick(message)
+
+    def _handle_tick(self, message: ClockMessage) -> None:
+        clock = self.clock
+        assert isinstance(clock, SimulatedClock)
+        if message.tick == clock.tick and self._last_out is not None:
             # A repeated tick (the simulator re-asks while it waits): answer it again.
             self._publish(self._last_out, message.t, message.tick, commands_only=True)
             return
         with self._lock:
-            if not self.clock.advance(message.t, message.tick):
+            if not clock.advance(message.t, message.tick):
                 return
-            self._release_early(message.t)
+            if not message.lockstep:
+                self._release_early(message.t)
+        if message.phase is not None and message.phase != self.core.phase:
+            self._on_mission(self.keys.clock, MissionState(phase=message.phase, t=message.t))
+        if message.lockstep:
+            self._await_barrier(message)
+        else:
+            with self._lock:
+                self.core.release_all(message.t)
         out = self._control_step(message.t, synchronous=message.lockstep)
         self._last_out = out
         self._publish(out, message.t, message.tick)
+
+    def _await_barrier(self, message: ClockMessage) -> None:
+        """Wait (bounded) for the tick's own sensors and the peer messages it names."""
+        deadline = time.monotonic() + BARRIER_TIMEOUT_S
+        with self._arrived:
+            while not self._have_sensors(message):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or self.stop.is_set():
+                    self.core.stats.barrier_timeouts += 1
+                    log.warning("tick %d: no pose or microphone packet of this tick", message.tick)
+                    break
+                self._arrived.wait(remaining)
+            self._release_early(message.t)
+            while (missing := self.core.missing_for(message.sent)) > 0:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or self.stop.is_set():
+                    self.core.stats.barrier_timeouts += 1
+                    log.warning(
+                        "tick %d: %d peer messages did not arrive in %.1f s; going on without",
+                        message.tick,
+                        missing,
+                        BARRIER_TIMEOUT_S,
+                    )
+                    break
+                self._arrived.wait(remaining)
+            self.core.release(message.sent, message.t)
 
     # -- control -------------------------------------------------------------------------
 
@@ -232,21 +296,40 @@ class AgentNode:
     def _publish(
         self, out: StepOutput, now: float, tick: int, *, commands_only: bool = False
     ) -> None:
-        self._cmd_pub.put(encode(Cmd(t=now, v=out.v, omega=out.omega, tick=tick)))
-        if commands_only:
-            return
-        if out.obs is not None:
-            self._obs_pub.put(encode(out.obs))
-        if out.plan is not None:
-            self._plan_pub.put(encode(out.plan))
+        # Peers' messages go first: the counts in the command promise they were sent.
+        if not commands_only:
+            if out.obs is not None:
+                self._obs_pub.put(encode(out.obs))
+            if out.plan is not None:
+                self._plan_pub.put(encode(out.plan))
+        core = self.core
+        cmd = Cmd(
+            t=now,
+            v=out.v,
+            omega=out.omega,
+            tick=tick,
+            obs_sent=core.obs_sent,
+            plans_sent=core.plans_sent,
+            peers=len(self._peers),
+        )
+        self._cmd_pub.put(encode(cmd))
 
     def _send_stop(self) -> None:
         if self._cmd_pub is None:
             return
         now = self.clock.now()
         tick = self.clock.tick if isinstance(self.clock, SimulatedClock) else -1
+        stop = Cmd(
+            t=now,
+            v=0.0,
+            omega=0.0,
+            tick=tick,
+            obs_sent=self.core.obs_sent,
+            plans_sent=self.core.plans_sent,
+            peers=len(self._peers),
+        )
         for _ in range(STOP_REPEATS):
-            self._cmd_pub.put(encode(Cmd(t=now, v=0.0, omega=0.0, tick=tick)))
+            self._cmd_pub.put(encode(stop))
 
     def _wall_loop(self) -> None:
         period = 1.0 / self.core.settings.control_rate_hz
@@ -301,14 +384,12 @@ class AgentNode:
                 "simulated" if simulated else "wall",
                 keys.namespace,
             )
-            control: threading.Thread | None = None
-            if not simulated:
-                control = threading.Thread(target=self._wall_loop, name="control", daemon=True)
-                control.start()
+            loop = self._tick_loop if simulated else self._wall_loop
+            control = threading.Thread(target=loop, name="control", daemon=True)
+            control.start()
             self._wait(simulated)
             self.stop.set()
-            if control is not None:
-                control.join(timeout=2.0)
+            control.join(timeout=2.0)
             self._send_stop()
             token.undeclare()
             peers.undeclare()
