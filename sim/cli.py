@@ -82,10 +82,10 @@ def main(argv: list[str] | None = None) -> int:
         mission, case, robots, seed = resolve(args)
         keys = Keys(args.namespace or DEFAULT_NAMESPACE)
         conf = zenoh_config(args)
+        world = World(mission, case, robots=robots, seed=seed)
     except (SwarmSearchError, ValueError) as error:
         print(f"swarm-sim: error: {error}", file=sys.stderr)
         return 2
-    world = World(mission, case, robots=robots, seed=seed)
     node = SimNode(
         world,
         mission,

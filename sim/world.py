@@ -94,10 +94,7 @@ class World:
         self.case = case
         self.seed = seed
         self.source: tuple[float, float] = (float(case.source[0]), float(case.source[1]))
-        calibration = AmplitudeCalibration(
-            offset_db=mission.agent.calibration.offset_db,
-            gain_db=mission.agent.calibration.gain_db,
-        )
+        calibration = AmplitudeCalibration.from_settings(mission.agent.calibration)
         self.field = SoundField(mission.source, position=self.source)
         self.microphones = MicrophoneArray(self.field, calibration)
         self._count = robots

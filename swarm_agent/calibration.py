@@ -11,11 +11,15 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import msgspec
 
 from swarm_agent.epuck import MIC_MAX_AMPLITUDE
 from swarm_agent.errors import ConfigError
+
+if TYPE_CHECKING:
+    from swarm_agent.config import Calibration as CalibrationSettings
 
 
 class AmplitudeCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -36,6 +40,13 @@ class AmplitudeCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=Tr
 
     def save(self, path: str | Path) -> None:
         Path(path).write_bytes(msgspec.json.format(msgspec.json.encode(self)) + b"\n")
+
+    @classmethod
+    def from_settings(cls, settings: CalibrationSettings) -> AmplitudeCalibration:
+        """The agent's calibration: the coefficients file when given, else the inline numbers."""
+        if settings.file:
+            return cls.load(settings.file)
+        return cls(offset_db=settings.offset_db, gain_db=settings.gain_db)
 
     @classmethod
     def load(cls, path: str | Path) -> AmplitudeCalibration:

@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", metavar="FILE", help="mission file (TOML)")
     parser.add_argument("--algorithm", metavar="NAME", help="search algorithm (overrides the file)")
     parser.add_argument("--seed", type=int, default=None, help="seed of this robot's RNG")
+    parser.add_argument("--robots", type=int, default=None, help="team size (overrides the file)")
     parser.add_argument(
         "--clock",
         choices=("sim", "wall"),
@@ -65,17 +66,13 @@ def build_core(
     seed: int,
     *,
     simulated_clock: bool = True,
+    robots: int | None = None,
 ) -> AgentCore:
     settings = mission.agent
-    if settings.calibration.file:
-        calibration = AmplitudeCalibration.load(settings.calibration.file)
-    else:
-        calibration = AmplitudeCalibration(
-            offset_db=settings.calibration.offset_db, gain_db=settings.calibration.gain_db
-        )
+    calibration = AmplitudeCalibration.from_settings(settings.calibration)
     context = AlgorithmContext(
         robot_id=robot_id,
-        robots=mission.mission.robots,
+        robots=robots or mission.mission.robots,
         arena=mission.arena,
         margin_m=settings.arena_margin_m,
         nominal_speed_mps=settings.nominal_speed_mps,
@@ -102,11 +99,20 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.id < 0:
             raise ConfigError("--id", "must be 0 or more")
+        if args.seed is not None and args.seed < 0:
+            raise ConfigError("--seed", "must be 0 or more")
+        if args.robots is not None and not 1 <= args.robots <= 64:
+            raise ConfigError("--robots", "must be between 1 and 64")
         mission = load_mission(args.config) if args.config else MissionFile()
         algorithm_name = args.algorithm or mission.mission.algorithm
         seed = mission.mission.seed if args.seed is None else args.seed
         core = build_core(
-            args.id, mission, algorithm_name, seed, simulated_clock=args.clock == "sim"
+            args.id,
+            mission,
+            algorithm_name,
+            seed,
+            simulated_clock=args.clock == "sim",
+            robots=args.robots,
         )
         keys = Keys(args.namespace or DEFAULT_NAMESPACE)
         conf = zenoh_config(args)

@@ -172,7 +172,7 @@ class MissionSettings(_Section, frozen=True):
     time_limit_s: Positive = 300.0
     success_radius_m: Positive = 0.2
     algorithm: str = "pso"
-    seed: int = 0
+    seed: Annotated[int, msgspec.Meta(ge=0)] = 0
     runs: Annotated[int, msgspec.Meta(ge=1)] = 1
 
 

@@ -132,6 +132,12 @@ class Plan(Message, frozen=True, kw_only=True):
     algorithm: str
     expected_source: tuple[float, float] | None = None
 
+    def __post_init__(self) -> None:
+        values = [self.t, self.x, self.y, self.yaw, *(self.waypoint or ())]
+        values += list(self.expected_source or ())
+        if not all(math.isfinite(value) for value in values):
+            raise ValueError("plan has a non-finite value")
+
 
 class MissionState(Message, frozen=True, kw_only=True):
     """Phase of the mission as the supervisor sees it; ``who`` is the robot that found it."""
@@ -158,6 +164,10 @@ class Clock(Message, frozen=True, kw_only=True):
     sent: list[tuple[int, int, int]] = []
     phase: MissionPhase | None = None
     mic: bool = False
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.t) or self.t < 0:
+            raise ValueError("clock time must be finite and not negative")
 
 
 # -- key expressions -------------------------------------------------------------------

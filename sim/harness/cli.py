@@ -72,6 +72,7 @@ def _check(args: argparse.Namespace, mission: MissionFile) -> tuple[str, int, st
         raise ConfigError(
             "--algorithm", f"unknown algorithm {algorithm!r}; installed: {', '.join(sorted(known))}"
         )
+    registry.parse_params(algorithm, known[algorithm], mission.algorithms.get(algorithm, {}))
     runs = mission.mission.runs if args.runs is None else args.runs
     if runs < 1:
         raise ConfigError("--runs", "must be 1 or more")
@@ -79,6 +80,8 @@ def _check(args: argparse.Namespace, mission: MissionFile) -> tuple[str, int, st
         raise ConfigError("--robots", "must be between 1 and 64")
     noise = args.noise or mission.source.noise
     seed = mission.mission.seed if args.seed is None else args.seed
+    if seed < 0:
+        raise ConfigError("--seed", "must be 0 or more")
     return algorithm, runs, noise, seed
 
 
@@ -116,6 +119,7 @@ def run_command(args: argparse.Namespace) -> int:
                 time_limit_s=mission.mission.time_limit_s,
                 clock=args.clock,
                 namespace=args.namespace,
+                case_in_file=bool(mission.cases),
             )
             outcome = run_mission(spec, out, stop)
             result = outcome.result
@@ -145,6 +149,10 @@ def run_command(args: argparse.Namespace) -> int:
     print(f"logs:    {out / 'runs'}")
     if stop.is_set():
         return 130
+    aborted = [r["run_id"] for r in results if r["outcome"] == "aborted"]
+    if aborted:
+        print(f"aborted runs (see their logs): {', '.join(aborted)}", file=sys.stderr)
+        return 1
     return 0
 
 

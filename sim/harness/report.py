@@ -1,8 +1,9 @@
 """The paper-style table of a set of runs.
 
 Per case (and algorithm and noise variant): successes, min / median / max mission time,
-and the median ratio to the ideal time. A failed run counts at the time limit, as in the
-paper's tables.
+and the median ratio to the ideal time. A failed run (timeout) counts at the time limit,
+as in the paper's tables. An aborted run (a process crashed or the run was stopped) says
+nothing about the algorithm: it is counted apart and left out of the times.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ class Row:
     noise: str
     runs: int
     successes: int
+    aborted: int
     min_s: float
     median_s: float
     max_s: float
@@ -35,8 +37,10 @@ def summarise(results: Iterable[dict[str, Any]]) -> list[Row]:
         key = (result["case"], result["algorithm"], result["noise"])
         groups.setdefault(key, []).append(result)
     rows = []
-    for (case, algorithm, noise), runs in groups.items():
-        times = [float(r["mission_time_s"]) for r in runs]
+    for (case, algorithm, noise), everything in groups.items():
+        runs = [r for r in everything if r.get("outcome") != "aborted"]
+        aborted = len(everything) - len(runs)
+        times = [float(r["mission_time_s"]) for r in runs] or [float("nan")]
         ratios = [float(r["time_ratio"]) for r in runs if r.get("time_ratio") is not None]
         ideals = [
             float(r["ideal_time_s"]) for r in runs if r.get("ideal_time_s") == r.get("ideal_time_s")
@@ -46,8 +50,9 @@ def summarise(results: Iterable[dict[str, Any]]) -> list[Row]:
                 case=case,
                 algorithm=algorithm,
                 noise=noise,
-                runs=len(runs),
+                runs=len(everything),
                 successes=sum(bool(r["success"]) for r in runs),
+                aborted=aborted,
                 min_s=min(times),
                 median_s=statistics.median(times),
                 max_s=max(times),
@@ -72,7 +77,7 @@ def _cells(row: Row) -> Sequence[str]:
         row.case,
         row.algorithm,
         row.noise,
-        f"{row.successes}/{row.runs}",
+        f"{row.successes}/{row.runs}" + (f" ({row.aborted} aborted)" if row.aborted else ""),
         f"{row.min_s:.1f}",
         f"{row.median_s:.1f}",
         f"{row.max_s:.1f}",

@@ -40,6 +40,7 @@ class RunSpec:
     clock: str | None = None
     namespace: str | None = None
     lease_ms: int = 2000
+    case_in_file: bool = True
     extra_agent_args: tuple[str, ...] = ()
 
 
@@ -66,7 +67,6 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     sim_cmd = [
         *console_script("swarm-sim"),
         "--config", str(spec.config),
-        "--case", spec.case,
         "--seed", str(spec.seed),
         "--robots", str(spec.robots),
         "--noise", spec.noise,
@@ -74,6 +74,8 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
         "--listen", endpoint,
         *zenoh_common,
     ]  # fmt: skip
+    if spec.case_in_file:
+        sim_cmd += ["--case", spec.case]
     if spec.clock:
         sim_cmd += ["--clock", spec.clock]
     children: list[Child] = []
@@ -87,6 +89,7 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
                 "--config", str(spec.config),
                 "--algorithm", spec.algorithm,
                 "--seed", str(spec.seed),
+                "--robots", str(spec.robots),
                 "--exit-on-end",
                 "--stats", str(run_dir / f"agent-{robot}.json"),
                 "--connect", endpoint,
