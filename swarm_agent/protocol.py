@@ -113,7 +113,9 @@ class ObsBatch(Message, frozen=True, kw_only=True):
         if not len(self.t) == len(self.x) == len(self.y) == len(self.spl):
             raise ValueError("obs columns differ in length")
         if not all(
-            math.isfinite(value) for column in (self.x, self.y, self.spl) for value in column
+            math.isfinite(value)
+            for column in (self.t, self.x, self.y, self.spl)
+            for value in column
         ):
             raise ValueError("obs has a non-finite value")
 

@@ -4,9 +4,9 @@ can ``import helpers``."""
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
 import pytest
-
 from helpers import free_tcp_port, unique_namespace
 
 
@@ -21,3 +21,9 @@ def namespace(request: pytest.FixtureRequest) -> str:
 def port() -> int:
     """A free loopback TCP port for this test's simulator."""
     return free_tcp_port()
+
+
+@pytest.fixture
+def free_port() -> Callable[[], int]:
+    """Ask for more free ports when a test needs several."""
+    return free_tcp_port

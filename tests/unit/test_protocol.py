@@ -140,6 +140,16 @@ def test_unknown_fields_from_a_newer_sender_are_ignored() -> None:
 
 # -- what the edge drops ---------------------------------------------------------------------
 
+
+def _plan_fields(**overrides: Any) -> dict[str, Any]:
+    fields: dict[str, Any] = {
+        "version": 1, "robot": 1, "seq": 1, "t": 0.0, "x": 0.0, "y": 0.0, "yaw": 0.0,
+        "waypoint": None, "activity": "driving", "algorithm": "pso",
+    }  # fmt: skip
+    fields.update(overrides)
+    return fields
+
+
 _POSE = {"version": 1, "t": 1.0, "x": 0.0, "y": 0.0, "yaw": 0.0}
 _MIC = {"version": 1, "t": 1.0, "amplitudes": [1, 2, 3, 4]}
 
@@ -170,10 +180,8 @@ BAD_PAYLOADS: list[tuple[str, type[Message], bytes]] = [
     ("obs spl empty", ObsBatch, _raw(_obs_fields(spl=[]))),
     ("obs spl NaN", ObsBatch, _raw(_obs_fields(spl=[50.0, math.nan, 52.0]))),
     ("obs negative robot", ObsBatch, _raw(_obs_fields(robot=-1))),
-    ("plan bad activity", Plan, _raw({
-        "version": 1, "robot": 1, "seq": 1, "t": 0.0, "x": 0.0, "y": 0.0, "yaw": 0.0,
-        "waypoint": None, "activity": "dancing", "algorithm": "pso",
-    })),  # fmt: skip
+    ("plan bad activity", Plan, _raw(_plan_fields(activity="dancing"))),
+    ("plan waypoint of three", Plan, _raw(_plan_fields(waypoint=[0.1, 0.2, 0.3]))),
     ("mission bad phase", MissionState, _raw({"version": 1, "phase": "paused", "t": 1.0})),
     ("clock tick as string", Clock, _raw({"version": 1, "t": 1.0, "tick": "3", "lockstep": True})),
 ]

@@ -3,8 +3,9 @@
 Each robot walks an outward Archimedean spiral (``r = growth_m * angle / 2 pi``) around a
 centre. The centre starts at the first sample the team takes. Whenever the team's loudest
 sample beats the level at the current centre by ``recentre_db``, the spiral starts again
-around that sample. Robots share the centre but start at different angles
-(``2 pi * robot_id / robots``), so they sweep different sides of it.
+around that sample. Every spiral starts half a turn out (radius ``growth_m / 2``), and
+robots share the centre but start at different angles (``2 pi * robot_id / robots``), so
+they sweep different sides of it instead of queueing at its middle.
 """
 
 from __future__ import annotations
@@ -18,6 +19,9 @@ import numpy as np
 from swarm_agent.algorithms.base import AlgorithmContext, Point, Proposal, Samples, SearchAlgorithm
 
 __all__ = ["Spiral", "SpiralParams"]
+
+START_ANGLE = math.pi
+"""Where every spiral starts: half a turn, so the first point is ``growth_m / 2`` out."""
 
 
 class SpiralParams(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
@@ -53,8 +57,9 @@ class Spiral(SearchAlgorithm):
         self.best: Point | None = None
         self.centre: Point | None = None
         self.centre_spl = -math.inf
-        self.angle = 0.0
+        self.angle = START_ANGLE
         self.target: Point | None = None
+        self.asks_left = 0
 
     def tell(self, robot: int, samples: Samples) -> None:
         """Keep only the loudest sample of the team (own and peers' samples alike)."""
@@ -72,11 +77,18 @@ class Spiral(SearchAlgorithm):
             self.centre = (x, y)
         if self.best is not None and self.best_spl > self.centre_spl + self.settings.recentre_db:
             self.centre, self.centre_spl = self.best, self.best_spl
-            self.angle, self.target = 0.0, None
-        if self.target is None or math.hypot(self.target[0] - x, self.target[1] - y) <= (
-            self.settings.reach_m
+            self.angle, self.target = START_ANGLE, None
+        # Move on when the point is reached, or when it took more steps than it should
+        # (a peer parked on it, or the navigator gave up on the waypoint).
+        if (
+            self.target is None
+            or self.asks_left <= 0
+            or math.hypot(self.target[0] - x, self.target[1] - y) <= self.settings.reach_m
         ):
             self.target = self._next_point()
+            distance = math.hypot(self.target[0] - x, self.target[1] - y)
+            self.asks_left = math.ceil(distance / self.context.max_step_m) + 1
+        self.asks_left -= 1
         step = self._step_towards((x, y), self.target)
         return Proposal(waypoint=step, expected_source=self.best)
 
@@ -84,17 +96,18 @@ class Spiral(SearchAlgorithm):
         return self.settings.growth_m * angle / (2.0 * math.pi)
 
     def _next_point(self) -> Point:
-        """The next point of the spiral, no further than one step from the last one."""
+        """The spiral point at the current angle; then move the angle on by one step."""
         assert self.centre is not None
-        radius = max(self._radius(self.angle), 1e-6)
-        turn = math.radians(self.settings.turn_deg)
-        self.angle += min(turn, self.context.max_step_m / radius)
-        if self._radius(self.angle) > self.context.arena.diagonal:
-            self.angle = turn
         radius = self._radius(self.angle)
         heading = self.phase + self.direction * self.angle
         cx, cy = self.centre
-        return self.clip(cx + radius * math.cos(heading), cy + radius * math.sin(heading))
+        point = self.clip(cx + radius * math.cos(heading), cy + radius * math.sin(heading))
+        # At most turn_deg, and at most one step of arc, so consecutive points stay close.
+        turn = math.radians(self.settings.turn_deg)
+        self.angle += min(turn, self.context.max_step_m / max(radius, 1e-6))
+        if self._radius(self.angle) > self.context.arena.diagonal:
+            self.angle = START_ANGLE
+        return point
 
     def _step_towards(self, start: Point, goal: Point) -> Point:
         """``goal``, or the point ``max_step_m`` along the way to it, inside the arena."""
