@@ -21,7 +21,8 @@ class MicrophoneArray:
     def __init__(self, field: SoundField, calibration: AmplitudeCalibration) -> None:
         self.field = field
         self.calibration = calibration
-        offsets = np.asarray(mic_offsets_m(), dtype=np.float64)
+        self._offsets = mic_offsets_m()
+        offsets = np.asarray(self._offsets, dtype=np.float64)
         self._ox: FloatArray = offsets[:, 0]
         self._oy: FloatArray = offsets[:, 1]
 
@@ -40,7 +41,16 @@ class MicrophoneArray:
         rng: np.random.Generator,
     ) -> tuple[int, int, int, int]:
         """One packet of raw amplitudes (0..4095), noise drawn from ``rng``."""
-        mx, my = self.positions(x, y, yaw)
-        noisy = self.field.noise(driving_fraction, rng).apply(self.field.true_spl(mx, my))
-        a = [self.calibration.to_amplitude(float(level)) for level in noisy]
-        return a[0], a[1], a[2], a[3]
+        # Plain floats: four numpy elements cost more in overhead than in arithmetic, and
+        # this runs for every robot at every tick.
+        c, s = math.cos(yaw), math.sin(yaw)
+        true_spl = self.field.true_spl
+        levels = [true_spl(x + c * ox - s * oy, y + s * ox + c * oy) for ox, oy in self._offsets]
+        noisy = self.field.noise(driving_fraction, rng).apply_levels(levels)
+        to_amplitude = self.calibration.to_amplitude
+        return (
+            to_amplitude(noisy[0]),
+            to_amplitude(noisy[1]),
+            to_amplitude(noisy[2]),
+            to_amplitude(noisy[3]),
+        )

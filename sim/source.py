@@ -101,6 +101,22 @@ class PacketNoise:
             spl = np.asarray(_energetic_sum(spl, self.floor_db), dtype=np.float64)
         return np.asarray(spl + self.offset_db + np.asarray(self.spikes_db), dtype=np.float64)
 
+    def apply_levels(self, spl_per_mic: Sequence[float]) -> list[float]:
+        """``apply`` for four plain floats: the simulator's per-tick path, without numpy."""
+        offset = self.offset_db
+        floor = self.floor_db
+        out = []
+        for true_level, spike in zip(spl_per_mic, self.spikes_db, strict=True):
+            level = true_level if floor is None else energetic_sum_scalar(true_level, floor)
+            out.append(level + offset + spike)
+        return out
+
+
+def energetic_sum_scalar(a: float, b: float) -> float:
+    """``energetic_sum`` for two floats, with the math module (no numpy overhead)."""
+    high, low = (a, b) if a >= b else (b, a)
+    return high + 10.0 * math.log10(1.0 + 10.0 ** ((low - high) / 10.0))
+
 
 CLEAN = PacketNoise()
 
@@ -128,6 +144,8 @@ class SoundField:
         if reflection is None:
             return direct
         image = _point_spl(self.source.p0_pa, reflection.position, x, y)
+        if isinstance(direct, float) and isinstance(image, float):
+            return energetic_sum_scalar(direct, image + reflection.gain_db)
         return _energetic_sum(direct, image + reflection.gain_db)
 
     def noise(self, driving_fraction: float, rng: np.random.Generator) -> PacketNoise:

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sim.microphones import MicrophoneArray
 from sim.source import SoundField
@@ -104,7 +103,7 @@ class World:
         self.phase: Phase = "running"
         self.who: int | None = None
         self.collisions = 0
-        self._overlapping = np.zeros((robots, robots), dtype=bool)
+        self._overlapping: set[tuple[int, int]] = set()
         self._motor_rngs: list[np.random.Generator] = []
         self._mic_rngs: list[np.random.Generator] = []
         self.reset()
@@ -128,7 +127,7 @@ class World:
         self.phase = "running"
         self.who = None
         self.collisions = 0
-        self._overlapping = self._overlap_matrix()
+        self._overlapping = self._overlapping_pairs()
         self.trajectories = [[(0.0, body.x, body.y)] for body in self.robots]
 
     def _start_positions(self, rng: np.random.Generator) -> list[tuple[float, float]]:
@@ -204,20 +203,26 @@ class World:
             body.x, body.y = arena.clamp(x, y, epuck.BODY_RADIUS_M)
             body.yaw = yaw
         self.t += dt
-        overlapping = self._overlap_matrix()
-        self.collisions += int(np.count_nonzero(np.triu(overlapping & ~self._overlapping, k=1)))
+        overlapping = self._overlapping_pairs()
+        self.collisions += len(overlapping - self._overlapping)
         self._overlapping = overlapping
         for body in self.robots:
             self.trajectories[body.robot].append((self.t, body.x, body.y))
         self._judge()
         return self.phase
 
-    def _overlap_matrix(self) -> NDArray[np.bool_]:
-        xy = np.array([(body.x, body.y) for body in self.robots], dtype=np.float64)
-        gaps = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
-        overlapping = gaps < epuck.BODY_DIAMETER_M
-        np.fill_diagonal(overlapping, False)
-        return overlapping
+    def _overlapping_pairs(self) -> set[tuple[int, int]]:
+        """Pairs of bodies that overlap now (plain Python: a few robots, every tick)."""
+        limit = epuck.BODY_DIAMETER_M**2
+        bodies = self.robots
+        pairs = set()
+        for i, a in enumerate(bodies):
+            ax, ay = a.x, a.y
+            for b in bodies[i + 1 :]:
+                dx, dy = ax - b.x, ay - b.y
+                if dx * dx + dy * dy < limit:
+                    pairs.add((a.robot, b.robot))
+        return pairs
 
     def _judge(self) -> None:
         radius = self.mission.mission.success_radius_m

@@ -77,6 +77,9 @@ class AgentNode:
         self._lock = threading.RLock()
         self._arrived = threading.Condition(self._lock)
         self._ticks: queue.SimpleQueue[ClockMessage] = queue.SimpleQueue()
+        self._tick_lock = threading.Lock()
+        self._order = threading.Lock()
+        self._pending = 0
         self._peers: set[int] = set()
         self._executor: ThreadPoolExecutor | None = None
         self._decision: Future[Any] | None = None
@@ -186,9 +189,33 @@ class AgentNode:
         log.warning("peer %d left (%d peers)", robot, len(self._peers))
 
     def _on_clock(self, _key: str, message: ClockMessage) -> None:
-        # Handled on the control thread: a barrier wait or a decision must never hold
-        # one of Zenoh's threads, which deliver the very messages being waited for.
+        # A tick whose inputs are all here is handled at once; one that must wait goes to
+        # the control thread, since a wait must never hold one of Zenoh's threads, which
+        # deliver the very messages being waited for.
+        with self._order:
+            inline = self._pending == 0 and self._tick_lock.acquire(blocking=False)
+            if not inline:
+                self._enqueue(message)
+        if not inline:
+            return
+        try:
+            if self._ready(message):
+                self._handle_tick(message)
+            else:
+                with self._order:
+                    self._enqueue(message)
+        finally:
+            self._tick_lock.release()
+
+    def _enqueue(self, message: ClockMessage) -> None:
+        self._pending += 1
         self._ticks.put(message)
+
+    def _ready(self, message: ClockMessage) -> bool:
+        if not message.lockstep:
+            return True
+        with self._lock:
+            return self._have_sensors(message) and self.core.missing_for(message.sent) == 0
 
     def _tick_loop(self) -> None:
         while not self.stop.is_set():
@@ -196,7 +223,10 @@ class AgentNode:
                 message = self._ticks.get(timeout=0.5)
             except queue.Empty:
                 continue
-            self._handle_tick(message)
+            with self._tick_lock:
+                self._handle_tick(message)
+            with self._order:
+                self._pending -= 1
 
     def _handle_tick(self, message: ClockMessage) -> None:
         clock = self.clock

@@ -124,8 +124,13 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
 
 def payload_handler(
     handle: Callable[[str, bytes], None], *, on_error: Callable[[BaseException], None] | None = None
-) -> Callable[[zenoh.Sample], None]:
+) -> zenoh.handlers.Callback[zenoh.Sample]:
     """Adapt a (key, payload) handler to a Zenoh subscriber callback.
+
+    The handler runs on Zenoh's network thread (``indirect=False``): zenoh-python's
+    default hands every sample to a Python thread of its own per subscriber, which costs
+    a thread switch per message and loses the order between subscribers. Handlers must
+    therefore be short and never wait for other messages.
 
     An exception escaping a handler would be printed by Zenoh and lost; here it is logged
     with its key, and the subscriber keeps running.
@@ -140,12 +145,12 @@ def payload_handler(
             if on_error is not None:
                 on_error(error)
 
-    return callback
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def liveliness_handler(
     on_join: Callable[[str], None], on_leave: Callable[[str], None]
-) -> Callable[[zenoh.Sample], None]:
+) -> zenoh.handlers.Callback[zenoh.Sample]:
     """Adapt join/leave handlers to a liveliness subscriber callback."""
 
     def callback(sample: zenoh.Sample) -> None:
@@ -158,7 +163,7 @@ def liveliness_handler(
         except Exception:
             log.exception("liveliness handler for %s failed", key)
 
-    return callback
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def fast_publisher(session: zenoh.Session, key: str) -> Any:
