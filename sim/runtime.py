@@ -235,8 +235,7 @@ class SimNode:
                     retransmit = now + RETRANSMIT_WALL_S
                     if self._sensor_cache is not None:
                         for name, payload in self._sensor_cache[1]:
-                            if name == "clock":
-                                self._pubs["clock"].put(payload)
+                            self._pubs[name].put(payload)
                 self._cv.wait(timeout=min(deadline, retransmit) - now)
             self._waiting_for = -1
 

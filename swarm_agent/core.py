@@ -13,7 +13,7 @@ a pending decision all give a zero command.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
@@ -79,7 +79,15 @@ class AgentStats:
     obs_gaps: int = 0
     waypoint_timeouts: int = 0
     barrier_timeouts: int = 0
+    queued_ticks: int = 0
     extra: dict[str, int] = field(default_factory=dict)
+
+
+def _missing(held: Mapping[int, object], first: int, end: int) -> int:
+    """How many of the sequence numbers first..end-1 are not held (linear in what is held)."""
+    if end <= first:
+        return 0
+    return (end - first) - sum(1 for seq in held if first <= seq < end)
 
 
 class AgentCore:
@@ -192,13 +200,11 @@ class AgentCore:
         for robot, obs_sent, plans_sent in sent:
             if robot == self.robot_id or robot in self._gone:
                 continue
-            have_obs = self._held_obs.get(robot, {})
             next_obs = self._peer_seq.get(robot, -1) + 1
-            missing += sum(1 for seq in range(next_obs, obs_sent) if seq not in have_obs)
-            have_plans = self._held_plans.get(robot, {})
+            missing += _missing(self._held_obs.get(robot, {}), next_obs, obs_sent)
             previous = self._peers.get(robot)
             next_plan = previous.plan.seq + 1 if previous is not None else 1
-            missing += sum(1 for seq in range(next_plan, plans_sent + 1) if seq not in have_plans)
+            missing += _missing(self._held_plans.get(robot, {}), next_plan, plans_sent + 1)
         return missing
 
     def release(self, sent: Sequence[tuple[int, int, int]], now: float) -> None:

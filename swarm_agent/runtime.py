@@ -208,6 +208,7 @@ class AgentNode:
             self._tick_lock.release()
 
     def _enqueue(self, message: ClockMessage) -> None:
+        self.core.stats.queued_ticks += 1
         self._pending += 1
         self._ticks.put(message)
 
@@ -223,10 +224,16 @@ class AgentNode:
                 message = self._ticks.get(timeout=0.5)
             except queue.Empty:
                 continue
-            with self._tick_lock:
-                self._handle_tick(message)
-            with self._order:
-                self._pending -= 1
+            try:
+                with self._tick_lock:
+                    self._handle_tick(message)
+            except Exception:
+                # A bug must not silently end the control loop: log it and stop the robot.
+                log.exception("tick %d failed; the robot stops", message.tick)
+                self._send_stop()
+            finally:
+                with self._order:
+                    self._pending -= 1
 
     def _handle_tick(self, message: ClockMessage) -> None:
         clock = self.clock
@@ -451,6 +458,8 @@ class AgentNode:
             "signal_dropped": self.core.pipeline.dropped,
             "signal_accepted": self.core.pipeline.accepted,
             "cpu_s": _cpu_seconds(),
+            "plans_sent": self.core.plans_sent,
+            "obs_sent": self.core.obs_sent,
             **dataclasses.asdict(stats),
         }
         log.info(

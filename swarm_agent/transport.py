@@ -15,12 +15,13 @@ import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
-# One worker thread per Zenoh runtime. Missions run 5-17 processes on 2 cores, and the
-# default (a pool per core and per runtime) spends more CPU waking idle threads than on
-# messages: measured 30 % more lockstep ticks per second with this on a 2-core host.
+# One thread for all of Zenoh's runtimes. Missions run 5-17 processes on 2 cores, and
+# lockstep is bound by context switches: the default (a pool per runtime and per core)
+# wakes several threads per message. Measured on the lockstep benchmark, 2 cores:
+# 8.4 simulated s per wall s by default, 11.7 with everything handed over to one thread.
 SMALL_RUNTIME = (
-    "(app: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1), "
-    "acc: (worker_threads: 1), net: (worker_threads: 1))"
+    "(rx: (handover: app), acc: (handover: app), tx: (handover: app), "
+    "net: (handover: app), app: (worker_threads: 1))"
 )
 os.environ.setdefault("ZENOH_RUNTIME", SMALL_RUNTIME)
 
@@ -167,9 +168,15 @@ def liveliness_handler(
 
 
 def fast_publisher(session: zenoh.Session, key: str) -> Any:
-    """A publisher for control-loop traffic: sent at once, never silently dropped."""
+    """A publisher for control-loop traffic (pose, mic, clock, cmd).
+
+    Congestion control DROP: a full queue drops the message instead of blocking, which
+    matters because callbacks run on Zenoh's only thread and a blocked put there could
+    never drain. Lockstep recovers a lost message: the simulator re-sends the tick's
+    sensors and clock after 0.2 s without an answer, and agents answer repeats.
+    """
     return session.declare_publisher(
-        key, congestion_control=zenoh.CongestionControl.BLOCK, express=False
+        key, congestion_control=zenoh.CongestionControl.DROP, express=False
     )
 
 

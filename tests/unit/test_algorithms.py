@@ -85,7 +85,9 @@ def test_samples_columns_are_checked_and_read_only() -> None:
 
 
 def test_samples_from_obs_and_concatenate() -> None:
-    batch = ObsBatch(robot=2, seq=0, stamp=0.5, t=[0.0, 0.5], x=[0.1, 0.2], y=[0.0, 0.1], spl=[50.0, 52.0])
+    batch = ObsBatch(
+        robot=2, seq=0, stamp=0.5, t=[0.0, 0.5], x=[0.1, 0.2], y=[0.0, 0.1], spl=[50.0, 52.0]
+    )
     a = Samples.from_obs(batch)
     assert a.t.tolist() == [0.0, 0.5]
     assert a.spl.tolist() == [50.0, 52.0]

@@ -184,6 +184,11 @@ BAD_PAYLOADS: list[tuple[str, type[Message], bytes]] = [
     ("plan waypoint of three", Plan, _raw(_plan_fields(waypoint=[0.1, 0.2, 0.3]))),
     ("mission bad phase", MissionState, _raw({"version": 1, "phase": "paused", "t": 1.0})),
     ("clock tick as string", Clock, _raw({"version": 1, "t": 1.0, "tick": "3", "lockstep": True})),
+    # A clock message is what an agent's whole control loop runs on: a non-finite time must
+    # not get past the edge any more than a non-finite pose or command does.
+    ("clock t NaN", Clock, _raw({"version": 1, "t": math.nan, "tick": 3, "lockstep": True})),
+    ("clock t inf", Clock, _raw({"version": 1, "t": math.inf, "tick": 3, "lockstep": True})),
+    ("clock t negative", Clock, _raw({"version": 1, "t": -0.5, "tick": 3, "lockstep": True})),
 ]
 
 
