@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from pathlib import Path
-from types import FrameType
 
 from sim.runtime import SimNode
 from sim.world import World
 from swarm_agent import __version__
 from swarm_agent.config import NOISE_VARIANTS, Case, MissionFile, load_mission, replace
+from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
 from swarm_agent.errors import ConfigError, SwarmSearchError
-from swarm_agent.logs import LEVELS, setup_logging
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
 
@@ -95,12 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         case_name=case.name,
     )
 
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        log.info("%s: stopping every robot and ending the mission", signal.Signals(signum).name)
-        node.stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop_on_signals(node.stop, log, "stopping every robot and ending the mission")
     return node.run(conf)
 
 

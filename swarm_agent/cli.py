@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from pathlib import Path
-from types import FrameType
 
 from threadpoolctl import threadpool_limits
 
@@ -16,9 +14,9 @@ from swarm_agent.algorithms import registry
 from swarm_agent.algorithms.base import AlgorithmContext
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import MissionFile, load_mission
+from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
 from swarm_agent.core import AgentCore
 from swarm_agent.errors import ConfigError, SwarmSearchError
-from swarm_agent.logs import LEVELS, setup_logging
 from swarm_agent.protocol import Keys
 from swarm_agent.runtime import AgentNode
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
@@ -127,12 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         stats_path=args.stats,
     )
 
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        log.info("%s: stopping the robot and leaving", signal.Signals(signum).name)
-        node.stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop_on_signals(node.stop, log, "stopping the robot and leaving")
     with threadpool_limits(limits=1):
         return node.run(conf)
 

@@ -94,21 +94,15 @@ class AgentNode:
 
     # -- Zenoh callbacks ---------------------------------------------------------------
 
-    def _on_pose(self, _key: str, pose: Pose) -> None:
+    def _on_sensor(self, _key: str, message: Pose | MicPacket) -> None:
         with self._arrived:
             if self._simulated:
-                self._early.append(pose)
+                self._early.append(message)
                 self._arrived.notify_all()
+            elif isinstance(message, Pose):
+                self.core.on_pose(message, self.clock.now())
             else:
-                self.core.on_pose(pose, self.clock.now())
-
-    def _on_mic(self, _key: str, packet: MicPacket) -> None:
-        with self._arrived:
-            if self._simulated:
-                self._early.append(packet)
-                self._arrived.notify_all()
-            else:
-                self.core.on_mic(packet, self.clock.now())
+                self.core.on_mic(message, self.clock.now())
 
     def _have_sensors(self, message: ClockMessage) -> bool:
         pose = any(isinstance(m, Pose) and m.t >= message.t for m in self._early)
@@ -395,8 +389,8 @@ class AgentNode:
             self._obs_pub = session.declare_publisher(keys.obs(self.robot_id))
             self._plan_pub = session.declare_publisher(keys.plan(self.robot_id))
             subscriptions = [
-                (keys.pose(self.robot_id), EdgeDecoder(Pose, drops).handler(self._on_pose)),
-                (keys.mic(self.robot_id), EdgeDecoder(MicPacket, drops).handler(self._on_mic)),
+                (keys.pose(self.robot_id), EdgeDecoder(Pose, drops).handler(self._on_sensor)),
+                (keys.mic(self.robot_id), EdgeDecoder(MicPacket, drops).handler(self._on_sensor)),
                 (keys.mission, EdgeDecoder(MissionState, drops).handler(self._on_mission)),
                 (keys.obs("*"), EdgeDecoder(ObsBatch, drops).handler(self._on_obs)),
                 (keys.plan("*"), EdgeDecoder(Plan, drops).handler(self._on_plan)),

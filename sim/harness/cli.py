@@ -5,12 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
 import threading
 import time
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from sim.harness.plotting import plot_trajectories
@@ -19,8 +17,8 @@ from sim.harness.runner import RunSpec, run_mission
 from swarm_agent import __version__
 from swarm_agent.algorithms import registry
 from swarm_agent.config import NOISE_VARIANTS, Case, MissionFile, load_mission
+from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
 from swarm_agent.errors import ConfigError, SwarmSearchError
-from swarm_agent.logs import LEVELS, setup_logging
 
 log = logging.getLogger("swarm_mission")
 
@@ -93,12 +91,7 @@ def run_command(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stop = threading.Event()
 
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        log.warning("%s: stopping the current run and every process", signal.Signals(signum).name)
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop_on_signals(stop, log, "stopping the current run and every process")
 
     results: list[dict[str, Any]] = []
     total = len(cases) * runs
