@@ -94,7 +94,12 @@ class SimNode:
         self._lagging: set[int] = set()
         self._pubs: dict[str, Any] = {}
         self._last_state_wall = 0.0
-        self._waiting_for = -1
+        self._stepping = False
+        self._ended = threading.Event()
+        self._progress_wall = 0.0
+        self._dt = 1.0 / mission.sim.rate_hz
+        self._mic_every = 1
+        self._lag = mission.sim.lag_ticks
         self._sensor_cache: tuple[int, list[tuple[str, bytes]]] | None = None
 
     # -- callbacks ---------------------------------------------------------------------
@@ -114,8 +119,9 @@ class SimNode:
                 )
                 if cmd.tick >= self.tick - 1:
                     self._lagging.discard(robot)
-                if cmd.tick == self._waiting_for or self._waiting_for < 0:
-                    self._cv.notify_all()
+                if self._stepping and cmd.tick == self.tick - self._lag:
+                    self._try_advance()
+                self._cv.notify_all()
 
     def _on_join(self, key: str) -> None:
         robot = self.keys.robot_id_of(key)
@@ -130,6 +136,8 @@ class SimNode:
         if robot in self._answers:
             with self._cv:
                 self._alive.discard(robot)
+                if self._stepping:
+                    self._try_advance()
                 self._cv.notify_all()
             log.warning("agent %d left: its robot stops", robot)
 
@@ -208,18 +216,45 @@ class SimNode:
                     for old in [tick for tick in answers if tick <= need]:
                         del answers[old]
 
-    def _wait_for_answers(self, need: int) -> None:
-        deadline = time.monotonic() + self.mission.sim.tick_timeout_s
-        retransmit = time.monotonic() + RETRANSMIT_WALL_S
+    def _answered(self, need: int) -> bool:
+        return all(need in self._answers[r] for r in self._alive if r not in self._lagging)
 
-        def answered() -> bool:
-            return all(need in self._answers[r] for r in self._alive if r not in self._lagging)
+    def _try_advance(self) -> None:
+        """Step the lockstep world as far as the answers allow (caller holds ``_cv``).
 
+        Runs where the last needed answer arrives, on Zenoh's thread, so a tick costs no
+        hand-over to the main thread; the main thread only watches for stalls.
+        """
+        world = self.world
+        while world.phase == "running" and not self.stop.is_set():
+            need = self.tick - self._lag
+            if need >= 0 and not self._answered(need):
+                return
+            self._apply_commands(need)
+            world.step(self._dt)
+            self.tick += 1
+            self._progress_wall = time.monotonic()
+            if world.phase != "running":
+                self._ended.set()
+                return
+            self._publish_sensors(self.tick, with_mic=self.tick % self._mic_every == 0)
+
+    def _run_lockstep(self) -> None:
+        """Start the lockstep world, then re-send stalled ticks and stop waiting for laggards."""
+        settings = self.mission.sim
         with self._cv:
-            self._waiting_for = need
-            while not answered() and not self.stop.is_set():
-                now = time.monotonic()
-                if now >= deadline:
+            self._stepping = True
+            self._progress_wall = time.monotonic()
+            self._try_advance()
+        while not self._ended.is_set() and not self.stop.is_set():
+            self._ended.wait(RETRANSMIT_WALL_S)
+            self._publish_state()
+            with self._cv:
+                if self._ended.is_set() or self.world.phase != "running":
+                    break
+                stalled = time.monotonic() - self._progress_wall
+                need = self.tick - self._lag
+                if stalled >= settings.tick_timeout_s:
                     late = sorted(
                         r for r in self._alive - self._lagging if need not in self._answers[r]
                     )
@@ -230,14 +265,12 @@ class SimNode:
                         need,
                         late,
                     )
-                    break
-                if now >= retransmit:
-                    retransmit = now + RETRANSMIT_WALL_S
-                    if self._sensor_cache is not None:
-                        for name, payload in self._sensor_cache[1]:
-                            self._pubs[name].put(payload)
-                self._cv.wait(timeout=min(deadline, retransmit) - now)
-            self._waiting_for = -1
+                    self._try_advance()
+                elif stalled >= RETRANSMIT_WALL_S and self._sensor_cache is not None:
+                    for name, payload in self._sensor_cache[1]:
+                        self._pubs[name].put(payload)
+        with self._cv:
+            self._stepping = False
 
     def _wait_for_agents(self) -> bool:
         deadline = time.monotonic() + self.mission.sim.wait_for_agents_s
@@ -280,21 +313,19 @@ class SimNode:
         lag = settings.lag_ticks
         period = dt / settings.speedup
         next_wall = time.monotonic()
+        self._dt, self._mic_every, self._lag = dt, mic_every, lag
+        if self.lockstep:
+            self._run_lockstep()
+            return
         while world.phase == "running" and not self.stop.is_set():
             if self.tick > 0:
                 self._publish_sensors(self.tick, with_mic=self.tick % mic_every == 0)
             self._publish_state()
-            if self.lockstep:
-                need = self.tick - lag
-                if need >= 0:
-                    self._wait_for_answers(need)
-                self._apply_commands(need if need >= 0 else -1)
-            else:
-                self._apply_commands(None)
-                next_wall += period
-                delay = next_wall - time.monotonic()
-                if delay > 0:
-                    self.stop.wait(delay)
+            self._apply_commands(None)
+            next_wall += period
+            delay = next_wall - time.monotonic()
+            if delay > 0:
+                self.stop.wait(delay)
             world.step(dt)
             with self._cv:
                 self.tick += 1
