@@ -76,6 +76,7 @@ def start_mission(
     port: int,
     robots: int = ROBOTS,
     sim_extra: tuple[str, ...] = (),
+    agent_extra: tuple[str, ...] = (),
 ) -> Mission:
     summary = tmp_path / "sim.json"
     sim = procs.spawn(
@@ -86,7 +87,9 @@ def start_mission(
     agents = [
         procs.spawn(
             f"swarm-agent {robot}",
-            agent_command(robot, config, port=port, namespace=namespace, stats=stats[robot]),
+            agent_command(
+                robot, config, port=port, namespace=namespace, stats=stats[robot], extra=agent_extra
+            ),
         )
         for robot in range(robots)
     ]
@@ -304,3 +307,34 @@ def test_kill_9_of_one_agent_mid_mission(tmp_path: Path, namespace: str, port: i
             continue
         assert f"peer {victim} left" in agent.log(), agent.describe()
         assert read_json(mission.stats_paths[robot])["phase"] == summary["phase"]
+
+
+# -- the lab's code path: wall clock, real time --------------------------------------------
+
+
+def test_agents_on_the_wall_clock_drive_a_real_time_world(
+    tmp_path: Path, namespace: str, port: int
+) -> None:
+    """As in the lab: agents step on their own timer, the world runs in real time."""
+    config = write_mission(
+        tmp_path / "mission.toml",
+        robots=ROBOTS,
+        time_limit_s=12.0,
+        cases=(("near", (0.0, 0.0), (0.35, 0.35)),),
+        extra='[sim]\nclock = "realtime"\nspeedup = 2.0\n',
+    )
+    with Processes(tmp_path / "logs") as procs:
+        mission = start_mission(
+            procs, tmp_path, config, namespace=namespace, port=port, agent_extra=("--clock", "wall")
+        )
+        codes = mission.wait()
+    summary = _assert_clean_end(mission, codes)
+    assert summary["ticks"] > 100
+    for track in summary["trajectories"]:
+        xs = [p[1] for p in track]
+        ys = [p[2] for p in track]
+        assert max(xs) - min(xs) + max(ys) - min(ys) > 0.02, "a robot never moved"
+    for stats in mission.stats():
+        assert stats["decisions"] >= 1
+        assert stats["samples"] > 0
+        assert stats["stale_pose_stops"] < 50
