@@ -198,6 +198,7 @@ class MissionFile(_Section, frozen=True):
 _PATH_RE = re.compile(r" - at `\$(?P<path>[^`]*)`$")
 _UNKNOWN_RE = re.compile(r"^Object contains unknown field `(?P<name>[^`]+)`")
 _MISSING_RE = re.compile(r"^Object missing required field `(?P<name>[^`]+)`")
+_ENUM_RE = re.compile(r"^Invalid enum value (?P<value>.+)$")
 
 
 def _field_path(raw: str) -> str:
@@ -205,7 +206,34 @@ def _field_path(raw: str) -> str:
     return path or "(top level)"
 
 
-def explain(error: msgspec.ValidationError, *, source: str | None = None) -> ConfigError:
+def _allowed_values(root: type[msgspec.Struct], path: str) -> tuple[str, ...]:
+    """The literal choices of the field at a dotted path (``cases[0].start``), if any."""
+    info: Any = msgspec.inspect.type_info(root)
+    for part in re.split(r"\.|\[\d+\]", path):
+        if not part:
+            while isinstance(info, msgspec.inspect.ListType):
+                info = info.item_type
+            continue
+        while isinstance(info, msgspec.inspect.ListType | msgspec.inspect.DictType):
+            info = info.item_type if isinstance(info, msgspec.inspect.ListType) else info.value_type
+        if not isinstance(info, msgspec.inspect.StructType):
+            return ()
+        field = next((f for f in info.fields if f.name == part), None)
+        if field is None:
+            return ()
+        info = field.type
+    literals = [info] if isinstance(info, msgspec.inspect.LiteralType) else []
+    if isinstance(info, msgspec.inspect.UnionType):
+        literals = [t for t in info.types if isinstance(t, msgspec.inspect.LiteralType)]
+    return tuple(str(value) for lit in literals for value in lit.values)
+
+
+def explain(
+    error: msgspec.ValidationError,
+    *,
+    source: str | None = None,
+    root: type[msgspec.Struct] | None = None,
+) -> ConfigError:
     """Turn msgspec's message into a ConfigError naming the dotted field."""
     text = str(error)
     match = _PATH_RE.search(text)
@@ -221,6 +249,14 @@ def explain(error: msgspec.ValidationError, *, source: str | None = None) -> Con
         name = missing.group("name")
         field = f"{path}.{name}" if path and path != "(top level)" else name
         return ConfigError(field, "required key is missing", source=source)
+    enum = _ENUM_RE.match(problem)
+    if enum:
+        allowed = _allowed_values(root or MissionFile, path) if path else ()
+        if allowed:
+            choices = ", ".join(repr(a) for a in allowed)
+            return ConfigError(
+                path, f"{enum.group('value')} is not one of {choices}", source=source
+            )
     problem = problem.replace("Expected `", "expected ").replace("`, got `", ", got ")
     problem = problem.replace("`", "")
     return ConfigError(path or "(top level)", problem, source=source)

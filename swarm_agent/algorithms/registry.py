@@ -91,7 +91,7 @@ def parse_params(name: str, cls: type[SearchAlgorithm], params: Mapping[str, Any
     try:
         return msgspec.convert(dict(params), cls.Params, strict=True)
     except msgspec.ValidationError as error:
-        problem = explain(error)
+        problem = explain(error, root=cls.Params)
         section = f"algorithms.{name}"
         field = section if problem.field == "(top level)" else f"{section}.{problem.field}"
         raise ConfigError(field, problem.problem) from None
