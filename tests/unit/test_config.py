@@ -185,3 +185,12 @@ def test_unknown_case_name_lists_the_cases(tmp_path: Path) -> None:
         mission.case("C9")
     assert "C9" in str(info.value) and "C1" in str(info.value)
     assert "\n" not in str(info.value)
+
+
+def test_a_bad_choice_lists_the_allowed_values(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text('[source]\nnoise = "loud"\n')
+    with pytest.raises(ConfigError) as caught:
+        load_mission(path)
+    message = str(caught.value)
+    assert message.endswith("source.noise: 'loud' is not one of 'clean', 'lab-like', 'noisy'")
