@@ -18,7 +18,7 @@ def plot_trajectories(
     summary: dict[str, Any], result: dict[str, Any], mission: MissionFile, path: Path
 ) -> Path:
     arena = mission.arena
-    fig, ax = plt.subplots(figsize=(5.2, 5.2), dpi=120)
+    fig, ax = plt.subplots(figsize=(6.4, 5.2), dpi=120)
     ax.add_patch(
         Rectangle(
             (arena.x_min, arena.y_min),
@@ -43,6 +43,8 @@ def plot_trajectories(
         (line,) = ax.plot(xs, ys, linewidth=1.4, label=f"robot {robot}")
         ax.plot(xs[0], ys[0], marker="o", color=line.get_color(), markersize=6)
         ax.plot(xs[-1], ys[-1], marker="s", color=line.get_color(), markersize=5)
+    ax.plot([], [], marker="o", color="grey", linestyle="none", label="start")
+    ax.plot([], [], marker="s", color="grey", linestyle="none", label="end")
     outcome = result.get("outcome", "?")
     time_s = summary.get("mission_time_s", float("nan"))
     ax.set_title(
@@ -58,7 +60,7 @@ def plot_trajectories(
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower left", fontsize=7)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, borderaxespad=0.0)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
