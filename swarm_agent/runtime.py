@@ -367,8 +367,14 @@ class AgentNode:
         deadline = time.monotonic()
         while not self.stop.is_set():
             now = self.clock.now()
-            out = self._control_step(now, synchronous=False)
-            self._publish(out, now, -1)
+            try:
+                out = self._control_step(now, synchronous=False)
+                self._publish(out, now, -1)
+            except Exception:
+                # Keep the loop alive (it is what stops the robot on a stale pose), but
+                # never leave the last command standing after a failure.
+                log.exception("control step failed; the robot stops")
+                self._send_stop()
             deadline += period
             delay = deadline - time.monotonic()
             if delay < -period:
