@@ -95,6 +95,7 @@ class SimNode:
         self._pubs: dict[str, Any] = {}
         self._last_state_wall = 0.0
         self._stepping = False
+        self._aborted = False
         self._ended = threading.Event()
         self._progress_wall = 0.0
         self._dt = 1.0 / mission.sim.rate_hz
@@ -217,7 +218,13 @@ class SimNode:
                         del answers[old]
 
     def _answered(self, need: int) -> bool:
-        return all(need in self._answers[r] for r in self._alive if r not in self._lagging)
+        """Every agent we wait for answered ``need`` (and there is one to wait for).
+
+        With nobody to wait for the world does not run on alone: it would race to the
+        time limit in a blink and report a timeout that no agent took part in.
+        """
+        waited = [r for r in self._alive if r not in self._lagging]
+        return bool(waited) and all(need in self._answers[r] for r in waited)
 
     def _try_advance(self) -> None:
         """Step the lockstep world as far as the answers allow (caller holds ``_cv``).
@@ -227,6 +234,12 @@ class SimNode:
         """
         world = self.world
         while world.phase == "running" and not self.stop.is_set():
+            if not self._alive:
+                self.reason = "every agent left"
+                log.error("aborting: %s", self.reason)
+                self._aborted = True
+                self._ended.set()
+                return
             need = self.tick - self._lag
             if need >= 0 and not self._answered(need):
                 return
@@ -358,7 +371,7 @@ class SimNode:
                 self._publish_state(force=True)
                 self._run_world()
                 self.finished_wall = time.monotonic()
-            if self.stop.is_set() or self.phase == "waiting":
+            if self.stop.is_set() or self.phase == "waiting" or self._aborted:
                 self.phase = "aborted"
                 self.reason = self.reason or "simulator stopped"
             else:

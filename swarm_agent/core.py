@@ -83,6 +83,15 @@ class AgentStats:
     extra: dict[str, int] = field(default_factory=dict)
 
 
+def _finite_point(point: object) -> tuple[float, float] | None:
+    """A plugin's point as two finite floats, or None: it goes on the wire."""
+    try:
+        x, y = (float(v) for v in point)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        return None
+    return (x, y) if math.isfinite(x) and math.isfinite(y) else None
+
+
 def _missing(held: Mapping[int, object], first: int, end: int) -> int:
     """How many of the sequence numbers first..end-1 are not held (linear in what is held)."""
     if end <= first:
@@ -157,8 +166,8 @@ class AgentCore:
         self.phase = state.phase
 
     def on_pose(self, pose: Pose, now: float) -> None:
-        if self.pose is not None and pose.t < self.pose.t:
-            return
+        if self.pose is not None and pose.t <= self.pose.t:
+            return  # only a newer pose is news: a repeated one must not look fresh
         self.pose = pose
         self.pose_received_at = now
 
@@ -331,11 +340,9 @@ class AgentCore:
             return None  # peers may not be listening yet; the first plan comes with the start
         if self.pose is None or (not force and now - self._last_plan < self._plan_period):
             return None
-        self._last_plan = now
-        self._plan_seq += 1
-        return Plan(
+        plan = Plan(
             robot=self.robot_id,
-            seq=self._plan_seq,
+            seq=self._plan_seq + 1,
             t=now,
             x=self.pose.x,
             y=self.pose.y,
@@ -345,6 +352,9 @@ class AgentCore:
             algorithm=self.algorithm.name,
             expected_source=self.expected_source,
         )
+        self._last_plan = now
+        self._plan_seq += 1
+        return plan
 
     # -- deciding --------------------------------------------------------------------
 
@@ -386,11 +396,14 @@ class AgentCore:
         self.stats.decision_wall_s += charge_s
         self.hold_until = now + charge_s * self.settings.planning_time_charge
         margin = self.settings.arena_margin_m
-        x, y = proposal.waypoint
+        try:
+            x, y = (float(v) for v in proposal.waypoint)
+        except (TypeError, ValueError):
+            x, y = math.nan, math.nan
         if not (math.isfinite(x) and math.isfinite(y)):
             x, y = self.pose.x if self.pose else 0.0, self.pose.y if self.pose else 0.0
         waypoint = self.arena.clamp(x, y, margin)
-        self.expected_source = proposal.expected_source
+        self.expected_source = _finite_point(proposal.expected_source)
         if self.pose is not None:
             distance = math.hypot(waypoint[0] - self.pose.x, waypoint[1] - self.pose.y)
         else:

@@ -71,6 +71,10 @@ class MicPacket(Message, frozen=True, kw_only=True):
     t: float
     amplitudes: tuple[Amplitude, Amplitude, Amplitude, Amplitude]
 
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.t):
+            raise ValueError("mic packet time is not finite")
+
 
 class Cmd(Message, frozen=True, kw_only=True):
     """Body twist for one robot. ``tick`` answers a lockstep clock tick (-1 in real time).

@@ -18,14 +18,16 @@ import queue
 import resource
 import threading
 import time
+from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import zenoh
 
 from swarm_agent.clock import Clock, SimulatedClock, WallClock
-from swarm_agent.core import AgentCore, StepOutput
+from swarm_agent.core import AgentCore, DecisionRequest, StepOutput
 from swarm_agent.protocol import (
     Clock as ClockMessage,
 )
@@ -51,7 +53,18 @@ from swarm_agent.transport import (
 log = logging.getLogger("swarm_agent")
 
 STOP_REPEATS = 3
-BARRIER_TIMEOUT_S = 2.0
+BARRIER_TIMEOUT_S = 1.5  # below the simulator's tick_timeout_s default (2 s)
+MAX_TICK_JUMP = 10_000
+MAX_TIME_JUMP_S = 100.0
+
+
+@dataclass(frozen=True)
+class _Deferred:
+    """A lockstep tick stepped on Zenoh's thread whose decision runs on the control thread."""
+
+    message: ClockMessage
+    out: StepOutput
+    request: DecisionRequest
 
 
 class AgentNode:
@@ -76,7 +89,7 @@ class AgentNode:
         self.stop = threading.Event()
         self._lock = threading.RLock()
         self._arrived = threading.Condition(self._lock)
-        self._ticks: queue.SimpleQueue[ClockMessage] = queue.SimpleQueue()
+        self._ticks: queue.SimpleQueue[ClockMessage | _Deferred] = queue.SimpleQueue()
         self._tick_lock = threading.Lock()
         self._order = threading.Lock()
         self._pending = 0
@@ -88,7 +101,7 @@ class AgentNode:
         self._obs_pub: Any = None
         self._plan_pub: Any = None
         self._end_seen_at: float | None = None
-        self._last_out: StepOutput | None = None
+        self._recent: deque[tuple[int, float, StepOutput]] = deque(maxlen=3)
         self._simulated = simulated_clock
         self._early: list[Pose | MicPacket] = []
 
@@ -178,14 +191,22 @@ class AgentNode:
         if robot is None or robot == self.robot_id:
             return
         self._peers.discard(robot)
-        with self._lock:
+        with self._arrived:
             self.core.on_peer_left(robot)
+            self._arrived.notify_all()  # a barrier may be waiting for this peer
         log.warning("peer %d left (%d peers)", robot, len(self._peers))
 
-    def _on_clock(self, _key: str, message: ClockMessage) -> None:
-        # A tick whose inputs are all here is handled at once; one that must wait goes to
-        # the control thread, since a wait must never hold one of Zenoh's threads, which
-        # deliver the very messages being waited for.
+    def _on_clock(self, key: str, message: ClockMessage) -> None:
+        # A tick whose inputs are all here is handled at once; one that must wait, or that
+        # needs a decision, goes to the control thread: a wait must never hold Zenoh's
+        # thread (it delivers the very messages waited for, and the keep-alives).
+        clock = self.clock
+        assert isinstance(clock, SimulatedClock)
+        if clock.started and (
+            message.tick > clock.tick + MAX_TICK_JUMP or message.t > clock.now() + MAX_TIME_JUMP_S
+        ):
+            self.drops.drop(key, f"clock jumps from tick {clock.tick} to {message.tick}")
+            return
         with self._order:
             inline = self._pending == 0 and self._tick_lock.acquire(blocking=False)
             if not inline:
@@ -194,14 +215,23 @@ class AgentNode:
             return
         try:
             if self._ready(message):
-                self._handle_tick(message)
+                self._handle_tick(message, inline=True)
             else:
                 with self._order:
                     self._enqueue(message)
+        except Exception:
+            self._tick_failed(message)
         finally:
             self._tick_lock.release()
 
-    def _enqueue(self, message: ClockMessage) -> None:
+    def _tick_failed(self, message: ClockMessage) -> None:
+        """A bug must not leave the last command standing: log, answer zero, go on."""
+        log.exception("tick %d failed; the robot stops", message.tick)
+        stopped = StepOutput(0.0, 0.0, "stopped")
+        self._recent.clear()
+        self._publish(stopped, message.t, message.tick)
+
+    def _enqueue(self, message: ClockMessage | _Deferred) -> None:
         self.core.stats.queued_ticks += 1
         self._pending += 1
         self._ticks.put(message)
@@ -218,23 +248,27 @@ class AgentNode:
                 message = self._ticks.get(timeout=0.5)
             except queue.Empty:
                 continue
+            tick = message.message if isinstance(message, _Deferred) else message
             try:
                 with self._tick_lock:
-                    self._handle_tick(message)
+                    if isinstance(message, _Deferred):
+                        self._finish_deferred(message)
+                    else:
+                        self._handle_tick(message)
             except Exception:
-                # A bug must not silently end the control loop: log it and stop the robot.
-                log.exception("tick %d failed; the robot stops", message.tick)
-                self._send_stop()
+                self._tick_failed(tick)
             finally:
                 with self._order:
                     self._pending -= 1
 
-    def _handle_tick(self, message: ClockMessage) -> None:
+    def _handle_tick(self, message: ClockMessage, *, inline: bool = False) -> None:
         clock = self.clock
         assert isinstance(clock, SimulatedClock)
-        if message.tick == clock.tick and self._last_out is not None:
-            # A repeated tick (the simulator re-asks while it waits): answer it again.
-            self._publish(self._last_out, message.t, message.tick, commands_only=True)
+        if message.tick == clock.tick and self._recent:
+            # A repeated tick (the simulator re-asks while it waits): answer again, and
+            # the ticks before it too, since with lag_ticks = 1 it waits for an older one.
+            for tick, t, out in list(self._recent):
+                self._publish(out, t, tick, commands_only=True)
             return
         with self._lock:
             if not clock.advance(message.t, message.tick):
@@ -248,9 +282,23 @@ class AgentNode:
         else:
             with self._lock:
                 self.core.release_all(message.t)
-        out = self._control_step(message.t, synchronous=message.lockstep)
-        self._last_out = out
+        out, request = self._control_step(message.t)
+        if request is not None:
+            if not message.lockstep:
+                self._decide_in_background(request)
+            elif inline:
+                # Planning may take long: never on Zenoh's thread. The command for this
+                # tick is sent once the decision is made, so the world waits for it.
+                with self._order:
+                    self._enqueue(_Deferred(message, out, request))
+                return
+            else:
+                self._decide_now(request, message.t)
         self._publish(out, message.t, message.tick)
+
+    def _finish_deferred(self, item: _Deferred) -> None:
+        self._decide_now(item.request, item.message.t)
+        self._publish(item.out, item.message.t, item.message.tick)
 
     def _await_barrier(self, message: ClockMessage) -> None:
         """Wait (bounded) for the tick's own sensors and the peer messages it names."""
@@ -280,47 +328,44 @@ class AgentNode:
 
     # -- control -------------------------------------------------------------------------
 
-    def _control_step(self, now: float, *, synchronous: bool) -> StepOutput:
+    def _control_step(self, now: float) -> tuple[StepOutput, DecisionRequest | None]:
         dt = 0.0 if self._last_step_t is None else max(0.0, now - self._last_step_t)
         self._last_step_t = now
         with self._lock:
             out = self.core.step(now, dt)
             request = self.core.begin_decision(now) if out.wants_decision else None
-        if request is None:
-            return out
-        if synchronous:
-            started = time.perf_counter()
-            try:
-                proposal = self.core.run_decision(request)
-            except Exception:
-                log.exception("algorithm %s failed to decide", self.core.algorithm.name)
-                with self._lock:
-                    self.core.abandon_decision()
-                return out
-            elapsed = time.perf_counter() - started
-            with self._lock:
-                self.core.finish_decision(proposal, now, charge_s=elapsed)
-        else:
-            self._decide_in_background(request)
-        return out
+        return out, request
 
-    def _decide_in_background(self, request: Any) -> None:
+    def _decide_now(self, request: DecisionRequest, now: float) -> None:
+        """Decide on this thread (lockstep: the world waits), charging the time spent."""
+        started = time.perf_counter()
+        try:
+            proposal = self.core.run_decision(request)
+        except Exception:
+            log.exception("algorithm %s failed to decide", self.core.algorithm.name)
+            with self._lock:
+                self.core.abandon_decision()
+            return
+        elapsed = time.perf_counter() - started
+        with self._lock:
+            self.core.finish_decision(proposal, now, charge_s=elapsed)
+
+    def _decide_in_background(self, request: DecisionRequest) -> None:
         assert self._executor is not None
 
         def work() -> None:
             started = time.perf_counter()
             try:
                 proposal = self.core.run_decision(request)
+                elapsed = time.perf_counter() - started
+                with self._lock:
+                    # In the lab the robot stood still while it planned: nothing to charge.
+                    self.core.finish_decision(proposal, self.clock.now(), charge_s=0.0)
+                    self.core.stats.decision_wall_s += elapsed
             except Exception:
                 log.exception("algorithm %s failed to decide", self.core.algorithm.name)
                 with self._lock:
                     self.core.abandon_decision()
-                return
-            elapsed = time.perf_counter() - started
-            with self._lock:
-                # In the lab the robot stood still while it planned: nothing more to charge.
-                self.core.finish_decision(proposal, self.clock.now(), charge_s=0.0)
-                self.core.stats.decision_wall_s += elapsed
 
         self._decision = self._executor.submit(work)
 
@@ -343,6 +388,8 @@ class AgentNode:
             plans_sent=core.plans_sent,
             peers=len(self._peers),
         )
+        if tick >= 0 and not commands_only:
+            self._recent.append((tick, now, out))
         self._cmd_pub.put(encode(cmd))
 
     def _send_stop(self) -> None:
@@ -368,7 +415,9 @@ class AgentNode:
         while not self.stop.is_set():
             now = self.clock.now()
             try:
-                out = self._control_step(now, synchronous=False)
+                out, request = self._control_step(now)
+                if request is not None:
+                    self._decide_in_background(request)
                 self._publish(out, now, -1)
             except Exception:
                 # Keep the loop alive (it is what stops the robot on a stale pose), but

@@ -338,3 +338,29 @@ def test_agents_on_the_wall_clock_drive_a_real_time_world(
         assert stats["decisions"] >= 1
         assert stats["samples"] > 0
         assert stats["stale_pose_stops"] < 50
+
+
+def test_the_world_does_not_run_on_when_every_agent_is_gone(
+    tmp_path: Path, namespace: str, port: int
+) -> None:
+    """Killing every agent aborts the run; the world must not race alone to its time limit."""
+    config = write_mission(
+        tmp_path / "mission.toml",
+        robots=2,
+        time_limit_s=300.0,
+        cases=(("far", (-0.85, -0.85), (0.85, 0.85)),),
+    )
+    with Processes(tmp_path / "logs") as procs:
+        mission = start_mission(procs, tmp_path, config, namespace=namespace, port=port, robots=2)
+        assert wait_for_text(mission.sim.log_path, "mission running", 60.0), procs.describe()
+        time.sleep(0.5)
+        for agent in mission.agents:
+            agent.signal(signal.SIGKILL)
+        deadline = time.monotonic() + 15.0
+        while mission.sim.returncode is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert mission.sim.returncode == 0, procs.describe()
+    summary = mission.summary()
+    assert summary["phase"] == "aborted"
+    assert summary["reason"] == "every agent left"
+    assert summary["mission_time_s"] < 60.0

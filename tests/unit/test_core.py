@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import pytest
 
 from sim.world import integrate_unicycle
@@ -173,6 +174,15 @@ def test_an_older_pose_does_not_refresh() -> None:
     assert core.step(1.3, DT).activity == "stopped"
 
 
+def test_a_repeated_pose_does_not_refresh() -> None:
+    """A mocap bridge stuck on its last frame must not keep the robot driving."""
+    core = _core()
+    _running(core)
+    for now in (1.0, 1.1, 1.2, 1.3):
+        core.on_pose(Pose(t=1.0, x=0.0, y=0.0, yaw=0.0), now)
+    assert core.step(1.3, DT).activity == "stopped"
+
+
 def test_no_pose_at_all_is_stopped() -> None:
     core = _core()
     _running(core)
@@ -271,6 +281,33 @@ def test_non_finite_proposal_holds_the_robot() -> None:
     _pose(core, 0.5)
     out = core.step(0.5, DT)
     assert (out.v, out.omega, out.activity) == (0.0, 0.0, "holding")
+
+
+@pytest.mark.parametrize("bad", [(math.nan, 0.0), (math.inf, 1.0), "xy", None, (1.0,)])
+def test_a_bad_expected_source_is_dropped_and_plans_still_go_out(bad: Any) -> None:
+    core = _core()
+    _running(core)
+    _pose(core, 0.0)
+    core.step(0.0, DT)
+    core.begin_decision(0.0)
+    core.finish_decision(Proposal(waypoint=(0.5, 0.5), expected_source=bad), 0.0, charge_s=0.0)
+    assert core.expected_source is None
+    _pose(core, 0.02)
+    out = core.step(0.02, DT)
+    assert out.plan is not None and out.plan.expected_source is None
+    assert core.plans_sent == out.plan.seq
+
+
+def test_a_numpy_expected_source_becomes_plain_floats() -> None:
+    core = _core()
+    _running(core)
+    _pose(core, 0.0)
+    core.step(0.0, DT)
+    core.begin_decision(0.0)
+    source = np.array([0.25, -0.5], dtype=np.float32)
+    core.finish_decision(Proposal(waypoint=(0.5, 0.5), expected_source=source), 0.0, charge_s=0.0)
+    assert core.expected_source == (0.25, -0.5)
+    assert all(type(v) is float for v in core.expected_source)
 
 
 @pytest.mark.parametrize("factor", [0.0, 0.5, 1.0])

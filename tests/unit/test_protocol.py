@@ -349,3 +349,11 @@ def test_check_namespace_rejects_unsafe_names(name: str) -> None:
         check_namespace(name)
     with pytest.raises(ValueError):
         Keys(name)
+
+
+@pytest.mark.parametrize("t", [math.nan, math.inf, -math.inf])
+def test_a_mic_packet_with_a_non_finite_time_is_dropped(t: float) -> None:
+    drops = DropCounter(logging.getLogger("test"))
+    payload = msgspec.msgpack.encode({"version": 1, "t": t, "amplitudes": [1, 2, 3, 4]})
+    assert EdgeDecoder(MicPacket, drops).decode("k/mic", payload) is None
+    assert drops.counts["k/mic"] == 1
