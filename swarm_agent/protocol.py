@@ -232,10 +232,10 @@ class Keys:
         """The robot id in a robot key (``swarm/NS/robot/ID/...``), or None."""
         parts = key.split("/")
         if len(parts) >= 5 and parts[2] == "robot":
-            try:
-                return int(parts[3])
-            except ValueError:
-                return None
+            chunk = parts[3]
+            # Only the canonical spelling: "01", "+1" or "1_0" must not alias robot 1.
+            if chunk.isdigit() and chunk.isascii() and str(int(chunk)) == chunk:
+                return int(chunk)
         return None
 
 

@@ -118,9 +118,10 @@ class AgentNode:
                 self.core.on_mic(message, self.clock.now())
 
     def _have_sensors(self, message: ClockMessage) -> bool:
-        pose = any(isinstance(m, Pose) and m.t >= message.t for m in self._early)
+        # The tick's own packets (the same float the simulator stamped), not later ones.
+        pose = any(isinstance(m, Pose) and m.t == message.t for m in self._early)
         mic = not message.mic or any(
-            isinstance(m, MicPacket) and m.t >= message.t for m in self._early
+            isinstance(m, MicPacket) and m.t == message.t for m in self._early
         )
         return pose and mic
 
@@ -475,12 +476,13 @@ class AgentNode:
             control.start()
             self._wait(simulated)
             self.stop.set()
+            # Nothing may answer a tick after the stop: first silence the inputs.
+            for subscriber in subscribers:
+                subscriber.undeclare()
             control.join(timeout=2.0)
             self._send_stop()
             token.undeclare()
             peers.undeclare()
-            for subscriber in subscribers:
-                subscriber.undeclare()
         self._executor.shutdown(wait=False, cancel_futures=True)
         self._write_stats()
         return 0

@@ -357,3 +357,8 @@ def test_a_mic_packet_with_a_non_finite_time_is_dropped(t: float) -> None:
     payload = msgspec.msgpack.encode({"version": 1, "t": t, "amplitudes": [1, 2, 3, 4]})
     assert EdgeDecoder(MicPacket, drops).decode("k/mic", payload) is None
     assert drops.counts["k/mic"] == 1
+
+
+@pytest.mark.parametrize("chunk", ["01", "+1", "1_0", "-1", "١"])
+def test_robot_ids_must_be_canonical(chunk: str) -> None:
+    assert Keys("ns").robot_id_of(f"swarm/ns/robot/{chunk}/alive") is None
