@@ -6,7 +6,7 @@ would, raw microphone packets on ``robot/ID/mic`` as the e-puck bridge would), o
 
 Lockstep: after publishing tick ``k`` it waits for every live agent's ``Cmd`` answering
 tick ``k - lag_ticks`` and applies exactly that command over the next step. With
-``lag_ticks = 1`` the agents think while the world moves (a one-period actuation delay, as
+``lag_ticks >= 1`` the agents think while the world moves (an actuation delay, as
 in the lab), and the run stays deterministic because the applied command is fixed by the
 tick, not by arrival order. An agent that misses ``tick_timeout_s`` is marked lagging and
 no longer waited for until it answers a current tick again, so one slow or hung agent
@@ -118,7 +118,7 @@ class SimNode:
                 self._answers[robot].setdefault(
                     cmd.tick, (cmd.v, cmd.omega, cmd.obs_sent, cmd.plans_sent)
                 )
-                if cmd.tick >= self.tick - 1:
+                if cmd.tick >= self.tick - self._lag:
                     self._lagging.discard(robot)
                 if self._stepping and cmd.tick == self.tick - self._lag:
                     self._try_advance()

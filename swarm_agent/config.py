@@ -99,7 +99,7 @@ class SimSettings(_Section, frozen=True):
     rate_hz: Annotated[float, msgspec.Meta(gt=0, le=1000)] = 50.0
     mic_rate_hz: Annotated[float, msgspec.Meta(gt=0, le=1000)] = 50.0
     speedup: Annotated[float, msgspec.Meta(gt=0, le=1000)] = 1.0
-    lag_ticks: Annotated[int, msgspec.Meta(ge=0, le=1)] = 1
+    lag_ticks: Annotated[int, msgspec.Meta(ge=0, le=5)] = 2
     start_spacing_m: Annotated[float, msgspec.Meta(ge=0.08)] = 0.15
     cmd_timeout_s: Positive = 0.5
     wait_for_agents_s: Positive = 60.0

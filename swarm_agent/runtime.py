@@ -101,7 +101,7 @@ class AgentNode:
         self._obs_pub: Any = None
         self._plan_pub: Any = None
         self._end_seen_at: float | None = None
-        self._recent: deque[tuple[int, float, StepOutput]] = deque(maxlen=3)
+        self._recent: deque[tuple[int, float, StepOutput]] = deque(maxlen=8)
         self._simulated = simulated_clock
         self._early: list[Pose | MicPacket] = []
 
@@ -278,7 +278,12 @@ class AgentNode:
                 self._release_early(message.t)
         if message.phase is not None and message.phase != self.core.phase:
             self._on_mission(self.keys.clock, MissionState(phase=message.phase, t=message.t))
-        if message.lockstep:
+        if message.lockstep and inline:
+            # ``_ready`` found everything here: apply it without the waits.
+            with self._lock:
+                self._release_early(message.t)
+                self.core.release(message.sent, message.t)
+        elif message.lockstep:
             self._await_barrier(message)
         else:
             with self._lock:

@@ -359,6 +359,6 @@ def test_a_mic_packet_with_a_non_finite_time_is_dropped(t: float) -> None:
     assert drops.counts["k/mic"] == 1
 
 
-@pytest.mark.parametrize("chunk", ["01", "+1", "1_0", "-1", "١"])
+@pytest.mark.parametrize("chunk", ["01", "+1", "1_0", "-1", "\u0661"])
 def test_robot_ids_must_be_canonical(chunk: str) -> None:
     assert Keys("ns").robot_id_of(f"swarm/ns/robot/{chunk}/alive") is None
