@@ -148,7 +148,7 @@ class AgentSettings(_Section, frozen=True):
     obs_flush_s: Positive = 1.0
     planning_time_charge: NonNegative = 0.0
     arena_margin_m: NonNegative = 0.05
-    heading: PidGains = PidGains(kp=4.0, ki=0.0, kd=0.05)
+    heading: PidGains = PidGains(kp=2.5, ki=0.0, kd=0.05)
     speed: PidGains = PidGains(kp=1.5)
     signal: SignalSettings = SignalSettings()
     calibration: Calibration = Calibration()

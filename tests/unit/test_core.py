@@ -364,8 +364,11 @@ def test_samples_at_the_sample_rate_in_consecutive_batches(
     # A sample is taken from the first packet at least one sample period after the last.
     effective_period = math.ceil(period / mic_period - 1e-9) * mic_period
     expected = seconds / effective_period
-    assert expected - 3 <= len(times) <= expected + 1
-    assert core.stats.samples >= len(times)
+    assert expected - 3 <= core.stats.samples <= expected + 1
+    # Every sample is published, except those taken since the last flush (at most one
+    # obs_flush_s worth): batches go out on arrival and every obs_flush_s.
+    unsent = core.stats.samples - len(times)
+    assert 0 <= unsent <= SETTINGS.obs_flush_s / effective_period + 1
     assert core.stats.obs_batches_sent == len(batches)
 
 
