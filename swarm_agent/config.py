@@ -142,7 +142,7 @@ class AgentSettings(_Section, frozen=True):
     sample_rate_hz: Annotated[float, msgspec.Meta(gt=0, le=500)] = 10.0
     waypoint_tolerance_m: Positive = 0.04
     decision_horizon_s: Positive = 4.0
-    safe_distance_m: Positive = 0.14
+    safe_distance_m: Positive = 0.18
     pose_timeout_s: Positive = 0.25
     plan_rate_hz: Positive = 5.0
     obs_flush_s: Positive = 1.0

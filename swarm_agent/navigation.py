@@ -38,7 +38,7 @@ TURN_IN_PLACE_RAD = math.radians(60.0)
 FRONT_HALF_ANGLE_RAD = math.radians(75.0)
 """A peer within this angle of the heading is 'in front' for negotiation."""
 
-CONTACT_DISTANCE_M = BODY_DIAMETER_M + 0.01
+CONTACT_DISTANCE_M = BODY_DIAMETER_M + 0.03  # margin for peers positions up to 0.2 s old
 """Centre distance below which driving forward towards a body is forbidden."""
 
 STEER_SPEED_FACTOR = 0.5
