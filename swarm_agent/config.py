@@ -290,8 +290,3 @@ S = TypeVar("S", bound=msgspec.Struct)
 def replace(struct: S, **changes: Any) -> S:
     """A copy of a (frozen) settings struct with some fields changed."""
     return msgspec.structs.replace(struct, **changes)
-
-
-def to_toml_dict(mission: MissionFile) -> dict[str, Any]:
-    """Builtin form of a mission, for writing the resolved mission of a run to disk."""
-    return msgspec.to_builtins(mission)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
 from swarm_agent.calibration import AmplitudeCalibration
@@ -80,7 +80,6 @@ class AgentStats:
     waypoint_timeouts: int = 0
     barrier_timeouts: int = 0
     queued_ticks: int = 0
-    extra: dict[str, int] = field(default_factory=dict)
 
 
 def _finite_point(point: object) -> tuple[float, float] | None:

@@ -19,7 +19,7 @@ import resource
 import threading
 import time
 from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -95,7 +95,6 @@ class AgentNode:
         self._pending = 0
         self._peers: set[int] = set()
         self._executor: ThreadPoolExecutor | None = None
-        self._decision: Future[Any] | None = None
         self._last_step_t: float | None = None
         self._cmd_pub: Any = None
         self._obs_pub: Any = None
@@ -373,7 +372,7 @@ class AgentNode:
                 with self._lock:
                     self.core.abandon_decision()
 
-        self._decision = self._executor.submit(work)
+        self._executor.submit(work)
 
     def _publish(
         self, out: StepOutput, now: float, tick: int, *, commands_only: bool = False

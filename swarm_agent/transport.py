@@ -12,7 +12,7 @@ import argparse
 import json
 import logging
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 # One thread for all of Zenoh's runtimes. Missions run 5-17 processes on 2 cores, and
@@ -178,11 +178,3 @@ def fast_publisher(session: zenoh.Session, key: str) -> Any:
     return session.declare_publisher(
         key, congestion_control=zenoh.CongestionControl.DROP, express=False
     )
-
-
-def endpoints_summary(args: argparse.Namespace) -> str:
-    parts: Sequence[str] = [
-        *(f"connect {e}" for e in args.connect),
-        *(f"listen {e}" for e in args.listen),
-    ]
-    return ", ".join(parts) or "multicast scouting"
