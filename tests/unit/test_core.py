@@ -42,6 +42,17 @@ def _mic(core: AgentCore, now: float, amplitude: int = AMPLITUDE) -> None:
     core.on_mic(MicPacket(t=now, amplitudes=(amplitude,) * 4), now)
 
 
+def _holding(robot: int = 0, *, waypoint: tuple[float, float]) -> AgentCore:
+    """A running core at the origin that was just given ``waypoint``."""
+    core = _core(robot=robot)
+    _running(core)
+    _pose(core, 0.0)
+    core.step(0.0, DT)
+    core.begin_decision(0.0)
+    core.finish_decision(Proposal(waypoint=waypoint), 0.0, charge_s=0.0)
+    return core
+
+
 def _decide(core: AgentCore, now: float) -> Proposal:
     request = core.begin_decision(now)
     assert request is not None
@@ -260,23 +271,13 @@ def test_robot_reaches_its_waypoint_and_asks_again() -> None:
 
 
 def test_waypoint_is_clamped_into_the_arena() -> None:
-    core = _core()
-    _running(core)
-    _pose(core, 0.0)
-    core.step(0.0, DT)
-    core.begin_decision(0.0)
-    core.finish_decision(Proposal(waypoint=(5.0, -5.0)), 0.0, charge_s=0.0)
+    core = _holding(waypoint=(5.0, -5.0))
     margin = SETTINGS.arena_margin_m
     assert core.waypoint == pytest.approx((ARENA.x_max - margin, ARENA.y_min + margin))
 
 
 def test_non_finite_proposal_holds_the_robot() -> None:
-    core = _core()
-    _running(core)
-    _pose(core, 0.0)
-    core.step(0.0, DT)
-    core.begin_decision(0.0)
-    core.finish_decision(Proposal(waypoint=(math.nan, 0.5)), 0.0, charge_s=0.0)
+    core = _holding(waypoint=(math.nan, 0.5))
     assert core.waypoint is None
     _pose(core, 0.5)
     out = core.step(0.5, DT)
@@ -404,20 +405,13 @@ def _release(core: AgentCore, now: float) -> None:
 
     With a simulated clock the core may hold peers' messages until the simulator's next
     barrier; ``release_all`` applies everything held, as a real-time run does."""
-    release_all = getattr(core, "release_all", None)
-    if release_all is not None:
-        release_all(now)
+    core.release_all(now)
     _pose(core, now)
     core.step(now, DT)
 
 
 def test_peer_obs_repeated_seq_is_ignored_and_gaps_are_counted() -> None:
-    core = _core(robot=0)
-    _running(core)
-    _pose(core, 0.0)
-    core.step(0.0, DT)
-    core.begin_decision(0.0)
-    core.finish_decision(Proposal(waypoint=(0.0, 0.0)), 0.0, charge_s=0.0)
+    core = _holding(robot=0, waypoint=(0.0, 0.0))
     deliveries = [
         (_obs(1, 0, n=3), 3, 0),  # (batch, peer samples, gaps) expected after it
         (_obs(1, 0, n=3), 3, 0),  # repeated seq: ignored
@@ -451,12 +445,7 @@ def test_peer_obs_repeated_seq_is_ignored_and_gaps_are_counted() -> None:
 
 
 def test_peer_plan_makes_a_neighbour_and_leaving_forgets_it() -> None:
-    core = _core(robot=0)
-    _running(core)
-    _pose(core, 0.0)
-    core.step(0.0, DT)
-    core.begin_decision(0.0)
-    core.finish_decision(Proposal(waypoint=(0.6, 0.0)), 0.0, charge_s=0.0)
+    core = _holding(robot=0, waypoint=(0.6, 0.0))
     # Robot 1 (higher id, driving) is right in front: robot 0 yields to it.
     core.on_peer_plan(_plan(1, seq=1, t=0.0, x=0.1, y=0.0, waypoint=(-0.5, 0.0)), 0.5)
     _release(core, 0.5)
