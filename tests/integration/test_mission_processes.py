@@ -264,12 +264,13 @@ def test_lockstep_runs_with_the_same_seed_are_identical(
     first = _run_once(tmp_path / "first", config, namespace + "-1", port)
     second = _run_once(tmp_path / "second", config, namespace + "-2", free_port())
     assert first["phase"] == "found", "pick a mission the robots can finish"
+    # Timeouts make a run depend on timing; say so first if they happened.
+    assert first["tick_timeouts"] == second["tick_timeouts"] == 0
     assert (second["phase"], second["mission_time_s"]) == (first["phase"], first["mission_time_s"])
     assert second["who"] == first["who"]
     assert second["ticks"] == first["ticks"]
     assert second["collisions"] == first["collisions"]
     assert second["trajectories"] == first["trajectories"]
-    assert first["tick_timeouts"] == second["tick_timeouts"] == 0
 
 
 # -- an agent dies ------------------------------------------------------------------------------
