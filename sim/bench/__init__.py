@@ -1,0 +1,1 @@
+"""Benchmarks a lab runs on its own machine: decision latency of the planners."""
