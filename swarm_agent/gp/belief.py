@@ -1,0 +1,189 @@
+"""``FieldBelief``: the GP over a mission's samples that planners query at every decision.
+
+Three parts with one job each: ``CellStore`` (bounded memory), ``SparseField`` (the
+posterior for fixed hyperparameters, updated sample by sample) and ``fit_hyperparameters``
+(MAP on pooled points). The schedule ties them together: hyperparameters and the target
+normalisation are refit when the number of samples has grown by ``refit_growth`` since
+the last fit (warm-started there), and the sparse sums are then rebuilt from the cells.
+Between fits a decision costs one m x m solve plus the queries. Early in a mission
+(little data) a fit happens at almost every decision and is cheap; late in a long one
+fits are rare and still bounded by ``max_fit_points``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm_agent.config import Arena
+from swarm_agent.gp.cells import CellStore
+from swarm_agent.gp.hyper import PooledData, Prior, fit_hyperparameters
+from swarm_agent.gp.kernel import HyperBounds, Hyperparameters
+from swarm_agent.gp.sparse import SparseField
+
+FloatArray = NDArray[np.float64]
+
+
+class Belief(Protocol):
+    """What a planner asks of a belief; ``FieldBelief`` and the naive baseline both fit."""
+
+    hyper: Hyperparameters
+    fits: int
+
+    @property
+    def samples(self) -> int: ...
+
+    @property
+    def ready(self) -> bool: ...
+
+    @property
+    def prior_std_db(self) -> float: ...
+
+    def add(self, x: FloatArray, y: FloatArray, spl: FloatArray) -> None: ...
+
+    def update(self) -> bool: ...
+
+    def mean(self, points: FloatArray) -> FloatArray: ...
+
+    def mean_and_std(self, points: FloatArray) -> tuple[FloatArray, FloatArray]: ...
+
+    def fixed_mean(self) -> FloatArray: ...
+
+
+MIN_SCALE_DB = 1.0
+"""Floor of the target scale: a near-flat start must not blow the noise up into dB."""
+
+
+class FieldBelief:
+    """A GP belief over the SPL field from every sample told to it, own and peers'."""
+
+    def __init__(
+        self,
+        arena: Arena,
+        rng: np.random.Generator,
+        *,
+        fixed_points: FloatArray | None = None,
+        cell_m: float = 0.02,
+        fit_pool_factor: int = 2,
+        max_fit_points: int = 200,
+        refit_growth: float = 1.25,
+        min_fit_samples: int = 8,
+        bounds: HyperBounds | None = None,
+        prior: Prior | None = None,
+    ) -> None:
+        if refit_growth <= 1.0:
+            raise ValueError("refit_growth must be above 1")
+        self.arena = arena
+        self.rng = rng
+        self.bounds = bounds or HyperBounds()
+        self.prior = prior or Prior()
+        self.cells = CellStore(arena, cell_m)
+        self.fit_pool_factor = fit_pool_factor
+        self.max_fit_points = max_fit_points
+        self.refit_growth = refit_growth
+        self.min_fit_samples = min_fit_samples
+        self.fixed_points = fixed_points
+        self.hyper = Hyperparameters()
+        self.fits = 0
+        self._fitted_at = 0
+        self._field: SparseField | None = None
+
+    @property
+    def samples(self) -> int:
+        return self.cells.samples
+
+    def add(self, x: FloatArray, y: FloatArray, spl: FloatArray) -> None:
+        """Take in samples; non-finite ones are dropped here."""
+        keep = np.isfinite(x) & np.isfinite(y) & np.isfinite(spl)
+        if not np.all(keep):
+            x, y, spl = x[keep], y[keep], spl[keep]
+        if len(x) == 0:
+            return
+        self.cells.add(x, y, spl)
+        if self._field is not None:
+            self._field.add(np.column_stack([x, y]), spl)
+
+    @property
+    def ready(self) -> bool:
+        """True once there is a posterior to query (at least ``min_fit_samples`` samples)."""
+        return self._field is not None or self.samples >= self.min_fit_samples
+
+    def update(self) -> bool:
+        """Refit if the schedule says so; True if it did. Call once per decision."""
+        if self.samples < self.min_fit_samples:
+            return False
+        if self._field is not None and self.samples < self.refit_growth * self._fitted_at:
+            return False
+        self.refit()
+        return True
+
+    def normalisation(self) -> tuple[float, float]:
+        """Target offset and scale (dB) from every sample so far."""
+        n = self.cells.samples
+        mean = self.cells.total / n
+        var = max(self.cells.total_sq / n - mean * mean, 0.0)
+        return mean, max(math.sqrt(var), MIN_SCALE_DB)
+
+    def pooled(self, offset: float, scale: float) -> PooledData:
+        """At most ``max_fit_points`` pooled cells, normalised, for the likelihood."""
+        points, counts, sums, sums_sq = self.cells.coarsened(self.fit_pool_factor)
+        if len(counts) > self.max_fit_points:
+            chosen = np.sort(self.rng.choice(len(counts), self.max_fit_points, replace=False))
+            points, counts, sums, sums_sq = (
+                points[chosen],
+                counts[chosen],
+                sums[chosen],
+                sums_sq[chosen],
+            )
+        means = sums / counts
+        scatter = np.maximum(sums_sq - sums * means, 0.0) / (scale * scale)
+        return PooledData(points, counts, (means - offset) / scale, scatter)
+
+    def refit(self) -> None:
+        """Fit hyperparameters and normalisation now, and rebuild the posterior."""
+        offset, scale = self.normalisation()
+        data = self.pooled(offset, scale)
+        first = self.fits == 0
+        extra = (
+            (Hyperparameters(lengthscale=0.3), Hyperparameters(lengthscale=1.2)) if first else ()
+        )
+        self.hyper = fit_hyperparameters(
+            data,
+            self.hyper,
+            self.bounds,
+            self.prior,
+            extra_starts=extra,
+            max_iterations=40 if first else 15,
+        )
+        field = SparseField(self.arena, self.hyper, offset, scale, self.fixed_points)
+        field.add(self.cells.centroids, self.cells.sums, self.cells.count)
+        self._field = field
+        self._fitted_at = self.samples
+        self.fits += 1
+
+    @property
+    def field(self) -> SparseField:
+        """The current posterior; fits once if there is none yet."""
+        if self._field is None:
+            if self.samples < 2:
+                raise ValueError("the belief holds fewer than two samples")
+            self.refit()
+        assert self._field is not None
+        return self._field
+
+    def mean(self, points: FloatArray) -> FloatArray:
+        return self.field.mean(points)
+
+    def mean_and_std(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return self.field.mean_and_std(points)
+
+    def fixed_mean(self) -> FloatArray:
+        return self.field.fixed_mean()
+
+    @property
+    def prior_std_db(self) -> float:
+        """The posterior's standard deviation far from any data, in dB."""
+        return self.field.scale * math.sqrt(self.hyper.signal_var)
