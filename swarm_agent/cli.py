@@ -76,6 +76,7 @@ def build_core(
         nominal_speed_mps=settings.nominal_speed_mps,
         decision_horizon_s=settings.decision_horizon_s,
         rng=registry.context_seed(seed, robot_id),
+        success_radius_m=mission.mission.success_radius_m,
     )
     params = mission.algorithms.get(algorithm_name, {})
     algorithm = registry.create(algorithm_name, context, params)

@@ -23,6 +23,7 @@ from swarm_agent.navigation import Navigator, Neighbour
 from swarm_agent.protocol import (
     FINAL_PHASES,
     AgentActivity,
+    Belief,
     MicPacket,
     MissionState,
     ObsBatch,
@@ -33,6 +34,7 @@ from swarm_agent.signal import SignalPipeline
 
 PEER_PLAN_TIMEOUT_S = 1.0
 HOLD_AFTER_NULL_MOVE_S = 1.0
+MAX_WAIT_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,7 @@ class DecisionRequest:
     peer_samples: list[tuple[int, Samples]]
     peer_plans: list[tuple[int, tuple[float, float] | None]]
     forgotten: list[int]
+    export_belief: bool = False
 
 
 @dataclass
@@ -89,6 +92,18 @@ def _finite_point(point: object) -> tuple[float, float] | None:
     except (TypeError, ValueError):
         return None
     return (x, y) if math.isfinite(x) and math.isfinite(y) else None
+
+
+def _wait_s(proposal: Proposal) -> float:
+    """How long to stay after a "stay" proposal: its own wait if it is a sane number."""
+    wait = proposal.wait_s
+    try:
+        wait_s = float(wait) if wait is not None else HOLD_AFTER_NULL_MOVE_S
+    except (TypeError, ValueError):
+        return HOLD_AFTER_NULL_MOVE_S
+    if not math.isfinite(wait_s) or wait_s < 0.0:
+        return HOLD_AFTER_NULL_MOVE_S
+    return min(wait_s, MAX_WAIT_S)
 
 
 def _missing(held: Mapping[int, object], first: int, end: int) -> int:
@@ -138,6 +153,8 @@ class AgentCore:
         self._plan_seq = 0
         self._last_plan = -math.inf
         self._plan_period = 1.0 / settings.plan_rate_hz
+        self._belief_seq = 0
+        self._last_belief = -math.inf
         self._activity: AgentActivity = "waiting"
         self._peers: dict[int, _Peer] = {}
         self._peer_seq: dict[int, int] = {}
@@ -369,11 +386,50 @@ class AgentCore:
             peer_samples=self._inbox_samples,
             peer_plans=self._inbox_plans,
             forgotten=self._inbox_forget,
+            export_belief=self._belief_due(now),
         )
         self._unsent_own = []
         self._inbox_samples, self._inbox_plans, self._inbox_forget = [], [], []
         self.deciding = True
         return request
+
+    def _belief_due(self, now: float) -> bool:
+        period = self.settings.belief_period_s
+        if period <= 0 or now - self._last_belief < period:
+            return False
+        self._last_belief = now
+        return True
+
+    def belief_message(self, request: DecisionRequest) -> Belief | None:
+        """The algorithm's belief as a message, if the request asked for one and the
+        algorithm has a belief. Touches only the algorithm: call it where ``run_decision``
+        ran, right after it."""
+        if not request.export_belief:
+            return None
+        size = self.settings.belief_grid
+        found = self.algorithm.belief_map(size, size)
+        if found is None:
+            return None
+        self._belief_seq += 1
+        arena = self.arena
+        return Belief(
+            robot=self.robot_id,
+            seq=self._belief_seq,
+            t=request.t,
+            x_min=arena.x_min,
+            x_max=arena.x_max,
+            y_min=arena.y_min,
+            y_max=arena.y_max,
+            nx=size,
+            ny=size,
+            mean_db=[float(v) for v in found.mean_db.ravel()],
+            std_db=[float(v) for v in found.std_db.ravel()],
+            expected_source=_finite_point(found.expected_source)
+            if found.expected_source is not None
+            else None,
+            samples=int(found.samples),
+            algorithm=self.algorithm.name,
+        )
 
     def run_decision(self, request: DecisionRequest) -> Proposal:
         """Tell the algorithm everything new, then ask it. Safe off the control thread."""
@@ -409,7 +465,7 @@ class AgentCore:
             distance = 0.0
         if distance <= self.settings.waypoint_tolerance_m:
             self.waypoint = None
-            self.hold_until = max(self.hold_until, now + HOLD_AFTER_NULL_MOVE_S)
+            self.hold_until = max(self.hold_until, now + _wait_s(proposal))
             return
         self.waypoint = waypoint
         self._waypoint_deadline = now + 2.0 * distance / self.settings.nominal_speed_mps + 5.0

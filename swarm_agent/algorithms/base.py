@@ -59,6 +59,7 @@ class AlgorithmContext:
     nominal_speed_mps: float
     decision_horizon_s: float
     rng: np.random.Generator
+    success_radius_m: float = 0.2
 
     def __post_init__(self) -> None:
         if self.margin_m < 0:
@@ -69,6 +70,8 @@ class AlgorithmContext:
             raise ValueError("margin_m leaves no room in the arena")
         if self.nominal_speed_mps <= 0 or self.decision_horizon_s <= 0:
             raise ValueError("nominal speed and decision horizon must be positive")
+        if self.success_radius_m < 0:
+            raise ValueError("success_radius_m must not be negative")
 
     @property
     def max_step_m(self) -> float:
@@ -138,10 +141,29 @@ class Samples:
 @dataclass(frozen=True)
 class Proposal:
     """An algorithm's answer: the next waypoint, and optionally where it believes the
-    source is (published in the plan for monitoring; never used for control)."""
+    source is (published in the plan for monitoring; never used for control).
+
+    A waypoint within the arrival tolerance of the robot means "stay": the robot holds
+    for ``wait_s`` seconds (1 s when None) and asks again, e.g. to gather data first.
+    """
 
     waypoint: Point
     expected_source: Point | None = None
+    wait_s: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class BeliefMap:
+    """An algorithm's belief on a grid over the arena, for plots (``belief_map``).
+
+    ``mean_db`` and ``std_db`` have shape (ny, nx): row ``iy`` is at
+    ``y_min + iy * (y_max - y_min) / (ny - 1)``, column ``ix`` likewise in x.
+    """
+
+    mean_db: FloatArray
+    std_db: FloatArray
+    expected_source: Point | None
+    samples: int
 
 
 class NoParams(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
@@ -217,6 +239,11 @@ class SearchAlgorithm(abc.ABC):
     @abc.abstractmethod
     def ask(self, position: Point, t: float) -> Proposal:
         """The next waypoint for a robot at ``position`` at mission time ``t`` (seconds)."""
+
+    def belief_map(self, nx: int, ny: int) -> BeliefMap | None:
+        """The belief on an ``nx`` x ``ny`` grid over the arena, or None if the algorithm
+        has none (the default). Called at a low rate, between decisions."""
+        return None
 
     def clip(self, x: float, y: float) -> Point:
         """``(x, y)`` moved to the nearest point of the arena minus the margin."""

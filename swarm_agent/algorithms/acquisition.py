@@ -1,0 +1,111 @@
+"""The pieces of the Bayes-Swarm acquisition (DESIGN section 7), as pure array functions.
+
+score(x) = (alpha * Omega(x) + (1 - alpha) * beta * Sigma(x)) * Gamma(x), maximised over
+the points a robot can reach before its next decision, |x - x_t| <= V*T.
+
+- ``omega``: closeness to the expected source location (the belief's argmax), scaled to
+  [0, 1] over the reachable disc.
+- ``path_sigma``: the posterior standard deviation integrated along the straight path from
+  x_t to x, sampled at points that start at x_t (the public implementation forgot that
+  offset and integrated along a path through the origin).
+- ``local_penalty`` (Gonzalez et al. 2016) and ``bsp_penalty`` (the paper's BS-P term):
+  Gamma, which keeps robots from planning where peers already plan to go.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import erfc
+
+FloatArray = NDArray[np.float64]
+StdFunction = Callable[[FloatArray], FloatArray]
+
+
+def polar_candidates(
+    origin: tuple[float, float], reach: float, rays: int, rings: int, offset: float
+) -> FloatArray:
+    """Points on ``rays`` rays (starting at angle ``offset``) at ``rings`` equal steps up to
+    ``reach``; shape (rays, rings, 2), ordered outwards along each ray."""
+    angles = offset + 2.0 * math.pi * np.arange(rays) / rays
+    radii = reach * np.arange(1, rings + 1) / rings
+    x = origin[0] + np.cos(angles)[:, None] * radii[None, :]
+    y = origin[1] + np.sin(angles)[:, None] * radii[None, :]
+    return np.stack([x, y], axis=-1)
+
+
+def ray_sigma(std_along_rays: FloatArray, step: float) -> FloatArray:
+    """Sigma for every ray point at once: the path integral is the running sum along the
+    ray (each point stands for the ``step`` before it). Shape (rays, rings) in, same out."""
+    return np.cumsum(std_along_rays, axis=1) * step
+
+
+def path_sigma(
+    origin: tuple[float, float], targets: FloatArray, std: StdFunction, points: int
+) -> FloatArray:
+    """Sigma for arbitrary ``targets`` (n, 2): ``points`` samples at (i / points) of the
+    way from ``origin``, i = 1..points, each weighted by the step length."""
+    if len(targets) == 0:
+        return np.empty(0)
+    start = np.asarray(origin, dtype=np.float64)
+    fractions = np.arange(1, points + 1) / points
+    along = start + (targets - start)[:, None, :] * fractions[None, :, None]
+    values = std(along.reshape(-1, 2)).reshape(len(targets), points)
+    lengths = np.linalg.norm(targets - start, axis=1)
+    return values.sum(axis=1) * lengths / points
+
+
+def omega(
+    points: FloatArray, expected: tuple[float, float], origin: tuple[float, float], reach: float
+) -> FloatArray:
+    """1 at the expected source location, falling linearly to 0 at the farthest reachable
+    point: ``1 - |x - x*| / (|x_t - x*| + reach)``."""
+    target = np.asarray(expected, dtype=np.float64)
+    span = math.dist(origin, expected) + reach
+    return 1.0 - np.linalg.norm(points - target, axis=-1) / span
+
+
+def local_penalty(
+    points: FloatArray,
+    peers: FloatArray,
+    *,
+    peer_mean: FloatArray,
+    peer_std: FloatArray,
+    lipschitz: float,
+    best: float,
+) -> FloatArray:
+    """Gonzalez et al.'s local penalisation, one factor per peer's planned point x_j:
+    ``phi_j(x) = erfc(-z) / 2``, ``z = (L |x - x_j| - M + mu(x_j)) / sqrt(2 sigma(x_j)^2)``,
+    with M the best value and L a Lipschitz constant of the field. At x_j the factor is
+    below one half and it rises to one at the radius where the field could not still hold
+    the maximum. (M enters with a minus sign; the public implementation had it flipped.)"""
+    if len(peers) == 0:
+        return np.ones(points.shape[:-1])
+    distance = np.linalg.norm(points[..., None, :] - peers, axis=-1)
+    scale = np.sqrt(2.0) * np.maximum(peer_std, 1e-6)
+    z = (lipschitz * distance - best + peer_mean) / scale
+    return np.prod(0.5 * erfc(-z), axis=-1)
+
+
+def bsp_penalty(points: FloatArray, peers: FloatArray, diagonal: float) -> FloatArray:
+    """The paper's BS-P term, one factor per peer's planned point x_p:
+    ``gamma = 1 + |x - x_p| / (1 + |x_U - x_L|)``, with |x_U - x_L| the arena diagonal."""
+    if len(peers) == 0:
+        return np.ones(points.shape[:-1])
+    distance = np.linalg.norm(points[..., None, :] - peers, axis=-1)
+    return np.prod(1.0 + distance / (1.0 + diagonal), axis=-1)
+
+
+def combine(
+    alpha: float, beta: float, omega_values: FloatArray, sigma_values: FloatArray, gamma: FloatArray
+) -> FloatArray:
+    """``(alpha * Omega + (1 - alpha) * beta * Sigma) * Gamma``."""
+    return (alpha * omega_values + (1.0 - alpha) * beta * sigma_values) * gamma
+
+
+def as_points(values: Sequence[tuple[float, float]]) -> FloatArray:
+    """A (n, 2) float array, also for n = 0."""
+    return np.asarray(values, dtype=np.float64).reshape(-1, 2)
