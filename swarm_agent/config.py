@@ -145,8 +145,10 @@ class AgentSettings(_Section, frozen=True):
     safe_distance_m: Positive = 0.18
     pose_timeout_s: Positive = 0.25
     plan_rate_hz: Positive = 5.0
-    obs_flush_s: Positive = 1.0
+    obs_flush_s: Positive = 0.5
     planning_time_charge: NonNegative = 0.0
+    belief_period_s: NonNegative = 2.0
+    belief_grid: Annotated[int, msgspec.Meta(ge=2, le=201)] = 21
     arena_margin_m: NonNegative = 0.05
     heading: PidGains = PidGains(kp=2.5, ki=0.0, kd=0.05)
     speed: PidGains = PidGains(kp=1.5)

@@ -15,6 +15,7 @@ key                                from -> to                    payload
 ``swarm/NS/robot/ID/cmd``          agent -> e-puck bridge or sim ``Cmd``
 ``swarm/NS/robot/ID/obs``          agent -> peers                ``ObsBatch``
 ``swarm/NS/robot/ID/plan``         agent -> peers                ``Plan``
+``swarm/NS/robot/ID/belief``       agent -> observers (low rate) ``Belief``
 ``swarm/NS/robot/ID/alive``        agent (liveliness token)      none
 ``swarm/NS/mission``               supervisor (sim) -> all       ``MissionState``
 ``swarm/NS/clock``                 sim -> all (simulated time)   ``Clock``
@@ -145,6 +146,40 @@ class Plan(Message, frozen=True, kw_only=True):
             raise ValueError("plan has a non-finite value")
 
 
+class Belief(Message, frozen=True, kw_only=True):
+    """One agent's belief about the field, for plots and recordings (never for control).
+
+    ``mean_db`` and ``std_db`` hold the posterior on an ``nx`` x ``ny`` grid spanning the
+    arena bounds given, row-major with x varying fastest: value ``[iy * nx + ix]`` is at
+    ``(x_min + ix * (x_max - x_min) / (nx - 1), y_min + iy * (y_max - y_min) / (ny - 1))``.
+    """
+
+    robot: RobotId
+    seq: int
+    t: float
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+    nx: Annotated[int, msgspec.Meta(ge=2, le=201)]
+    ny: Annotated[int, msgspec.Meta(ge=2, le=201)]
+    mean_db: list[float]
+    std_db: list[float]
+    expected_source: tuple[float, float] | None = None
+    samples: Annotated[int, msgspec.Meta(ge=0)] = 0
+    algorithm: str = ""
+
+    def __post_init__(self) -> None:
+        if len(self.mean_db) != self.nx * self.ny or len(self.std_db) != self.nx * self.ny:
+            raise ValueError("belief grid values do not match nx * ny")
+        values = [self.t, self.x_min, self.x_max, self.y_min, self.y_max]
+        values += list(self.expected_source or ())
+        if not all(math.isfinite(value) for value in values):
+            raise ValueError("belief has a non-finite value")
+        if not (self.x_min < self.x_max and self.y_min < self.y_max):
+            raise ValueError("belief grid bounds are empty")
+
+
 class MissionState(Message, frozen=True, kw_only=True):
     """Phase of the mission as the supervisor sees it; ``who`` is the robot that found it."""
 
@@ -213,6 +248,9 @@ class Keys:
     def plan(self, robot: int | str) -> str:
         return self.robot(robot, "plan")
 
+    def belief(self, robot: int | str) -> str:
+        return self.robot(robot, "belief")
+
     def alive(self, robot: int | str) -> str:
         return self.robot(robot, "alive")
 
@@ -252,6 +290,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
     "cmd": Cmd,
     "obs": ObsBatch,
     "plan": Plan,
+    "belief": Belief,
     "mission": MissionState,
     "clock": Clock,
 }

@@ -99,6 +99,7 @@ class AgentNode:
         self._cmd_pub: Any = None
         self._obs_pub: Any = None
         self._plan_pub: Any = None
+        self._belief_pub: Any = None
         self._end_seen_at: float | None = None
         self._recent: deque[tuple[int, float, StepOutput]] = deque(maxlen=8)
         self._simulated = simulated_clock
@@ -354,6 +355,7 @@ class AgentNode:
         elapsed = time.perf_counter() - started
         with self._lock:
             self.core.finish_decision(proposal, now, charge_s=elapsed)
+        self._export_belief(request)
 
     def _decide_in_background(self, request: DecisionRequest) -> None:
         assert self._executor is not None
@@ -371,8 +373,20 @@ class AgentNode:
                 log.exception("algorithm %s failed to decide", self.core.algorithm.name)
                 with self._lock:
                     self.core.abandon_decision()
+                return
+            self._export_belief(request)
 
         self._executor.submit(work)
+
+    def _export_belief(self, request: DecisionRequest) -> None:
+        """Publish the belief after a decision, when one is due (never fails the mission)."""
+        try:
+            message = self.core.belief_message(request)
+        except Exception:
+            log.exception("algorithm %s failed to export its belief", self.core.algorithm.name)
+            return
+        if message is not None and self._belief_pub is not None:
+            self._belief_pub.put(encode(message))
 
     def _publish(
         self, out: StepOutput, now: float, tick: int, *, commands_only: bool = False
@@ -448,6 +462,7 @@ class AgentNode:
             self._cmd_pub = fast_publisher(session, keys.cmd(self.robot_id))
             self._obs_pub = session.declare_publisher(keys.obs(self.robot_id))
             self._plan_pub = session.declare_publisher(keys.plan(self.robot_id))
+            self._belief_pub = session.declare_publisher(keys.belief(self.robot_id))
             subscriptions = [
                 (keys.pose(self.robot_id), EdgeDecoder(Pose, drops).handler(self._on_sensor)),
                 (keys.mic(self.robot_id), EdgeDecoder(MicPacket, drops).handler(self._on_sensor)),

@@ -14,6 +14,7 @@ from swarm_agent import protocol
 from swarm_agent.protocol import (
     MESSAGE_TYPES,
     PROTOCOL_VERSION,
+    Belief,
     Clock,
     Cmd,
     DropCounter,
@@ -77,6 +78,22 @@ def _examples() -> list[Message]:
             waypoint=None,
             activity="waiting",
             algorithm="random-walk",
+        ),
+        Belief(
+            robot=1,
+            seq=2,
+            t=6.0,
+            x_min=-1.0,
+            x_max=1.0,
+            y_min=-1.0,
+            y_max=1.0,
+            nx=2,
+            ny=3,
+            mean_db=[40.0, 41.0, 42.0, 43.0, 44.0, 45.0],
+            std_db=[1.0, 1.0, 0.5, 0.5, 2.0, 2.0],
+            expected_source=(0.8, 0.9),
+            samples=120,
+            algorithm="bs-p",
         ),
         MissionState(phase="running", t=0.0),
         MissionState(phase="found", t=12.5, who=2, reason="robot 2 within 0.2 m"),
@@ -323,7 +340,7 @@ def test_namespaces_keep_missions_apart() -> None:
     assert Keys("m-1.x_y").mission == "swarm/m-1.x_y/mission"
 
 
-@pytest.mark.parametrize("leaf", ["pose", "mic", "cmd", "obs", "plan", "alive"])
+@pytest.mark.parametrize("leaf", ["pose", "mic", "cmd", "obs", "plan", "belief", "alive"])
 @pytest.mark.parametrize("robot", [0, 7, 12, 9999])
 def test_robot_id_of_parses_robot_keys(leaf: str, robot: int) -> None:
     keys = Keys("ns")
@@ -362,3 +379,32 @@ def test_a_mic_packet_with_a_non_finite_time_is_dropped(t: float) -> None:
 @pytest.mark.parametrize("chunk", ["01", "+1", "1_0", "-1", "\u0661"])
 def test_robot_ids_must_be_canonical(chunk: str) -> None:
     assert Keys("ns").robot_id_of(f"swarm/ns/robot/{chunk}/alive") is None
+
+
+def _belief_fields(**changes: Any) -> dict[str, Any]:
+    fields: dict[str, Any] = dict(
+        robot=0, seq=1, t=1.0, x_min=-1.0, x_max=1.0, y_min=-1.0, y_max=1.0, nx=2, ny=2,
+        mean_db=[1.0, 2.0, 3.0, 4.0], std_db=[0.1, 0.1, 0.1, 0.1],
+    )  # fmt: skip
+    fields.update(changes)
+    return fields
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"mean_db": [1.0, 2.0, 3.0]},
+        {"std_db": [0.1] * 5},
+        {"x_min": 2.0},
+        {"t": math.nan},
+        {"expected_source": (math.inf, 0.0)},
+        {"nx": 1, "mean_db": [1.0, 2.0], "std_db": [0.1, 0.1]},
+    ],
+)
+def test_a_malformed_belief_is_dropped_at_the_edge(changes: dict[str, Any]) -> None:
+    drops = _drops()
+    decoder = EdgeDecoder(Belief, drops)
+    payload = msgspec.msgpack.encode(_belief_fields(**changes))
+    assert decoder.decode("swarm/ns/robot/0/belief", payload) is None
+    assert drops.total == 1
+    assert decoder.decode("swarm/ns/robot/0/belief", msgspec.msgpack.encode(_belief_fields()))
