@@ -35,6 +35,7 @@ typecheck: $(STAMP)
 
 bench: $(STAMP)
 	mkdir -p bench-results
+	$(BIN)/swarm-bench decision --out bench-results/decision.json
 	$(BIN)/python -m pytest -q -m bench -s tests/bench
 
 clean:
