@@ -19,10 +19,11 @@ Two choices beyond the papers, both documented in ``docs/algorithms.md``:
   runs, the source is not there. That is the escape from a local optimum: once robots
   have been at one, the argmax moves on.
 - Before the first move a robot waits (in steps of ``wait_step_s``, at most
-  ``max_wait_s``) until it holds ``min_samples`` samples from every robot of the team:
-  the start formation is then a small sensor array that shows the gradient, instead of a
-  first leg in a blind direction. The robots then leave one after the other, the one
-  hearing the loudest first, ``stagger_s`` apart, so that each sees the others' plans.
+  ``max_wait_s``) until it holds ``min_samples`` samples from every robot of the team
+  (or the robots' levels already differ by ``clear_spread_db``): the start formation is
+  then a small sensor array that shows the gradient, instead of a first leg in a blind
+  direction. The robots then leave one after the other, the one hearing the loudest
+  first, ``stagger_s`` apart, so that each sees the others' plans.
 """
 
 from __future__ import annotations
@@ -67,8 +68,9 @@ class BayesSwarmParams(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     exclusion_fraction: Fraction = 0.9
     min_samples: Annotated[int, msgspec.Meta(ge=0)] = 5
     max_wait_s: NonNegative = 3.0
-    wait_step_s: Positive = 0.2
+    wait_step_s: Positive = 0.1
     stagger_s: NonNegative = 0.3
+    clear_spread_db: NonNegative = 4.0
     refit_growth: Annotated[float, msgspec.Meta(gt=1)] = 1.25
     explore_alpha: Fraction = 0.1
     explore_epsilon_m: NonNegative = 0.1
@@ -148,16 +150,22 @@ class BayesSwarm(SearchAlgorithm):
         s = self.settings
         if self.moved or t > s.max_wait_s + self.context.robots * s.stagger_s:
             return False  # only at the start; a robot that joins late does not wait
-        heard = sum(1 for count in self.count.values() if count >= s.min_samples)
-        have_data = (
-            heard >= self.context.robots
-            and self.count.get(self.context.robot_id, 0) >= s.min_samples
-        )
-        if not have_data and t < s.max_wait_s:
+        if not self._start_is_informative() and t < s.max_wait_s:
             return True
         if self.ready_since is None:
             self.ready_since = t
         return t < self.ready_since + self._rank() * s.stagger_s
+
+    def _start_is_informative(self) -> bool:
+        """Every robot has ``min_samples`` samples in, or the robots' levels already differ
+        by ``clear_spread_db`` (robots far apart: one sample each shows the gradient)."""
+        s, me = self.settings, self.context.robot_id
+        if self.count.get(me, 0) == 0 or len(self.count) < self.context.robots:
+            return False
+        if all(count >= s.min_samples for count in self.count.values()):
+            return True
+        levels = [self.level_sum[r] / self.count[r] for r in self.count]
+        return max(levels) - min(levels) >= s.clear_spread_db
 
     def _rank(self) -> int:
         """How many robots heard a louder start than this one (ties by id)."""
