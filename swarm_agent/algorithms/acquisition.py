@@ -9,7 +9,8 @@ the points a robot can reach before its next decision, |x - x_t| <= V*T.
   x_t to x, sampled at points that start at x_t (the public implementation forgot that
   offset and integrated along a path through the origin).
 - ``local_penalty`` (Gonzalez et al. 2016) and ``bsp_penalty`` (the paper's BS-P term):
-  Gamma, which keeps robots from planning where peers already plan to go.
+  Gamma, which keeps robots from planning where peers already plan to go, as logs, and
+  ``log_score`` puts the terms together.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import erfc
+from scipy.special import log_ndtr
 
 FloatArray = NDArray[np.float64]
 StdFunction = Callable[[FloatArray], FloatArray]
@@ -77,33 +78,43 @@ def local_penalty(
     lipschitz: float,
     best: float,
 ) -> FloatArray:
-    """Gonzalez et al.'s local penalisation, one factor per peer's planned point x_j:
-    ``phi_j(x) = erfc(-z) / 2``, ``z = (L |x - x_j| - M + mu(x_j)) / sqrt(2 sigma(x_j)^2)``,
-    with M the best value and L a Lipschitz constant of the field. At x_j the factor is
-    below one half and it rises to one at the radius where the field could not still hold
-    the maximum. (M enters with a minus sign; the public implementation had it flipped.)"""
+    """The log of Gonzalez et al.'s local penalisation, summed over the peers' planned
+    points x_j: ``phi_j(x) = erfc(-z) / 2``, ``z = (L |x - x_j| - M + mu(x_j)) /
+    sqrt(2 sigma(x_j)^2)``, with M the best value and L a Lipschitz constant of the field.
+    At x_j the factor is below one half and it rises to one at the radius where the field
+    could not still hold the maximum. (M enters with a minus sign; the public
+    implementation had it flipped.) In logs because a confident belief puts z far below
+    zero everywhere near a peer, where the factor itself underflows to 0 and every
+    candidate would score the same."""
     if len(peers) == 0:
-        return np.ones(points.shape[:-1])
+        return np.zeros(points.shape[:-1])
     distance = np.linalg.norm(points[..., None, :] - peers, axis=-1)
     scale = np.sqrt(2.0) * np.maximum(peer_std, 1e-6)
     z = (lipschitz * distance - best + peer_mean) / scale
-    return np.prod(0.5 * erfc(-z), axis=-1)
+    return np.sum(log_ndtr(np.sqrt(2.0) * z), axis=-1)  # erfc(-z) / 2 = Phi(sqrt(2) z)
 
 
 def bsp_penalty(points: FloatArray, peers: FloatArray, diagonal: float) -> FloatArray:
-    """The paper's BS-P term, one factor per peer's planned point x_p:
+    """The log of the paper's BS-P term, summed over the peers' planned points x_p:
     ``gamma = 1 + |x - x_p| / (1 + |x_U - x_L|)``, with |x_U - x_L| the arena diagonal."""
     if len(peers) == 0:
-        return np.ones(points.shape[:-1])
+        return np.zeros(points.shape[:-1])
     distance = np.linalg.norm(points[..., None, :] - peers, axis=-1)
-    return np.prod(1.0 + distance / (1.0 + diagonal), axis=-1)
+    return np.sum(np.log1p(distance / (1.0 + diagonal)), axis=-1)
 
 
-def combine(
-    alpha: float, beta: float, omega_values: FloatArray, sigma_values: FloatArray, gamma: FloatArray
+def log_score(
+    alpha: float,
+    beta: float,
+    omega_values: FloatArray,
+    sigma_values: FloatArray,
+    log_gamma: FloatArray,
 ) -> FloatArray:
-    """``(alpha * Omega + (1 - alpha) * beta * Sigma) * Gamma``."""
-    return (alpha * omega_values + (1.0 - alpha) * beta * sigma_values) * gamma
+    """``log((alpha * Omega + (1 - alpha) * beta * Sigma) * Gamma)``; -inf where the
+    weighted sum is zero. Compared in logs so that tiny penalties still rank."""
+    weighted = alpha * omega_values + (1.0 - alpha) * beta * sigma_values
+    with np.errstate(divide="ignore"):
+        return np.log(np.maximum(weighted, 0.0)) + log_gamma
 
 
 def as_points(values: Sequence[tuple[float, float]]) -> FloatArray:

@@ -117,7 +117,6 @@ class BayesSwarm(SearchAlgorithm):
     def _make_belief(self) -> Belief:
         return FieldBelief(
             self.context.arena,
-            self.context.rng,
             fixed_points=self.coverage.points,
             refit_growth=self.settings.refit_growth,
         )
@@ -189,10 +188,12 @@ class BayesSwarm(SearchAlgorithm):
         x, y = self.coverage.points[index]
         return float(x), float(y)
 
-    def penalty(self, points: FloatArray, peers: FloatArray, grid_mean: FloatArray) -> FloatArray:
-        """Gamma: the local penalty of Gonzalez et al. around each peer's planned point."""
+    def log_penalty(
+        self, points: FloatArray, peers: FloatArray, grid_mean: FloatArray
+    ) -> FloatArray:
+        """log Gamma: the local penalty of Gonzalez et al. around each peer's planned point."""
         if len(peers) == 0:
-            return np.ones(points.shape[:-1])
+            return np.zeros(points.shape[:-1])
         peer_mean, peer_std = self.belief.mean_and_std(peers)
         return acquisition.local_penalty(
             points,
@@ -233,8 +234,8 @@ class BayesSwarm(SearchAlgorithm):
         return Proposal(waypoint=self.clip(*waypoint), expected_source=expected)
 
     def belief_map(self, nx: int, ny: int) -> BeliefMap | None:
-        if not self.belief.ready:
-            return None
+        if not self.moved:
+            return None  # no belief fitted yet; fitting here would shift the decisions
         a = self.context.arena
         gx, gy = np.meshgrid(np.linspace(a.x_min, a.x_max, nx), np.linspace(a.y_min, a.y_max, ny))
         mean, std = self.belief.mean_and_std(np.column_stack([gx.ravel(), gy.ravel()]))
@@ -277,8 +278,8 @@ class BayesSwarm(SearchAlgorithm):
     def _score(self, frame: _Frame, points: FloatArray, sigma: FloatArray) -> FloatArray:
         omega = acquisition.omega(points, frame.expected, frame.here, frame.reach)
         sigma_norm = sigma / (frame.prior_std * frame.reach)
-        gamma = self.penalty(points, frame.peers, frame.grid_mean)
-        return acquisition.combine(frame.alpha, self.settings.beta, omega, sigma_norm, gamma)
+        log_gamma = self.log_penalty(points, frame.peers, frame.grid_mean)
+        return acquisition.log_score(frame.alpha, self.settings.beta, omega, sigma_norm, log_gamma)
 
     def _path_sigma(self, here: Point, targets: FloatArray) -> FloatArray:
         def std(points: FloatArray) -> FloatArray:
@@ -330,7 +331,9 @@ class BayesSwarmP(BayesSwarm):
     name: ClassVar[str] = "bs-p"
     explore_trigger: ClassVar[bool] = True
 
-    def penalty(self, points: FloatArray, peers: FloatArray, grid_mean: FloatArray) -> FloatArray:
+    def log_penalty(
+        self, points: FloatArray, peers: FloatArray, grid_mean: FloatArray
+    ) -> FloatArray:
         return acquisition.bsp_penalty(points, peers, self.context.arena.diagonal)
 
 

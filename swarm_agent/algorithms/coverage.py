@@ -64,7 +64,7 @@ class CoverageGrid:
     def open_mask(self, margin: float) -> BoolArray:
         """Flat mask of the grid points not visited and inside the arena minus ``margin``."""
         gx, gy = self.points[:, 0], self.points[:, 1]
-        a = self.arena
-        inside = (gx >= a.x_min + margin) & (gx <= a.x_max - margin)
-        inside &= (gy >= a.y_min + margin) & (gy <= a.y_max - margin)
+        a, tol = self.arena, 1e-9  # grid coordinates carry rounding; keep both borders alike
+        inside = (gx >= a.x_min + margin - tol) & (gx <= a.x_max - margin + tol)
+        inside &= (gy >= a.y_min + margin - tol) & (gy <= a.y_max - margin + tol)
         return inside & ~self.visited.ravel()

@@ -63,12 +63,11 @@ class FieldBelief:
     def __init__(
         self,
         arena: Arena,
-        rng: np.random.Generator,
         *,
         fixed_points: FloatArray | None = None,
         cell_m: float = 0.02,
-        fit_pool_factor: int = 2,
-        max_fit_points: int = 200,
+        pool_factors: tuple[int, ...] = (2, 4, 5, 10),
+        max_fit_points: int = 400,
         refit_growth: float = 1.25,
         min_fit_samples: int = 8,
         bounds: HyperBounds | None = None,
@@ -76,12 +75,13 @@ class FieldBelief:
     ) -> None:
         if refit_growth <= 1.0:
             raise ValueError("refit_growth must be above 1")
+        if not pool_factors or min(pool_factors) < 1:
+            raise ValueError("pool_factors must be positive integers")
         self.arena = arena
-        self.rng = rng
         self.bounds = bounds or HyperBounds()
         self.prior = prior or Prior()
         self.cells = CellStore(arena, cell_m)
-        self.fit_pool_factor = fit_pool_factor
+        self.pool_factors = tuple(sorted(pool_factors))
         self.max_fit_points = max_fit_points
         self.refit_growth = refit_growth
         self.min_fit_samples = min_fit_samples
@@ -128,16 +128,13 @@ class FieldBelief:
         return mean, max(math.sqrt(var), MIN_SCALE_DB)
 
     def pooled(self, offset: float, scale: float) -> PooledData:
-        """At most ``max_fit_points`` pooled cells, normalised, for the likelihood."""
-        points, counts, sums, sums_sq = self.cells.coarsened(self.fit_pool_factor)
-        if len(counts) > self.max_fit_points:
-            chosen = np.sort(self.rng.choice(len(counts), self.max_fit_points, replace=False))
-            points, counts, sums, sums_sq = (
-                points[chosen],
-                counts[chosen],
-                sums[chosen],
-                sums_sq[chosen],
-            )
+        """The cells pooled coarsely enough to give at most ``max_fit_points`` points
+        (trying the ``pool_factors`` in turn), normalised, for the likelihood. Pooling on
+        the grid, not subsampling, keeps the fit the same when the arena is turned."""
+        for factor in self.pool_factors:
+            points, counts, sums, sums_sq = self.cells.coarsened(factor)
+            if len(counts) <= self.max_fit_points:
+                break
         means = sums / counts
         scatter = np.maximum(sums_sq - sums * means, 0.0) / (scale * scale)
         return PooledData(points, counts, (means - offset) / scale, scatter)
