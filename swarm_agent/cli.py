@@ -11,7 +11,6 @@ from threadpoolctl import threadpool_limits
 
 from swarm_agent import __version__
 from swarm_agent.algorithms import registry
-from swarm_agent.algorithms.base import AlgorithmContext
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import MissionFile, load_mission
 from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
@@ -68,18 +67,7 @@ def build_core(
 ) -> AgentCore:
     settings = mission.agent
     calibration = AmplitudeCalibration.from_settings(settings.calibration)
-    context = AlgorithmContext(
-        robot_id=robot_id,
-        robots=robots or mission.mission.robots,
-        arena=mission.arena,
-        margin_m=settings.arena_margin_m,
-        nominal_speed_mps=settings.nominal_speed_mps,
-        decision_horizon_s=settings.decision_horizon_s,
-        rng=registry.context_seed(seed, robot_id),
-        success_radius_m=mission.mission.success_radius_m,
-    )
-    params = mission.algorithms.get(algorithm_name, {})
-    algorithm = registry.create(algorithm_name, context, params)
+    algorithm = registry.create_for_mission(algorithm_name, mission, robot_id, seed, robots=robots)
     return AgentCore(
         robot_id, settings, mission.arena, algorithm, calibration, barriers=simulated_clock
     )

@@ -19,7 +19,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from sim.harness.ports import free_tcp_port, unique_namespace
+from swarm_agent.transport import use_small_runtime
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -320,3 +323,15 @@ def cleanup_namespace(namespace: str) -> Iterator[None]:
         yield
     finally:
         kill_namespace(namespace)
+
+
+def observer_config(port: int) -> zenoh.Config:
+    """A loopback peer that connects to the simulator listening on ``port``: how a test
+    watches or disturbs a mission from its own Zenoh session."""
+    use_small_runtime()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf

@@ -23,7 +23,7 @@ from threadpoolctl import threadpool_limits
 
 from sim.bench.data import DecisionData, FloatArray, generate
 from swarm_agent.algorithms import registry
-from swarm_agent.algorithms.base import AlgorithmContext, Point, Samples, SearchAlgorithm
+from swarm_agent.algorithms.base import Point, Samples, SearchAlgorithm
 from swarm_agent.config import MissionFile
 
 ROBOT_ID = 0
@@ -82,25 +82,9 @@ def warm_samples(n: int, decisions: int) -> int:
     return warm
 
 
-def planner_context(mission: MissionFile, seed: int, robots: int) -> AlgorithmContext:
-    """Robot 0's context, built as ``swarm-agent`` builds it from the mission file."""
-    agent = mission.agent
-    return AlgorithmContext(
-        robot_id=ROBOT_ID,
-        robots=robots,
-        arena=mission.arena,
-        margin_m=agent.arena_margin_m,
-        nominal_speed_mps=agent.nominal_speed_mps,
-        decision_horizon_s=agent.decision_horizon_s,
-        rng=registry.context_seed(seed, ROBOT_ID),
-        success_radius_m=mission.mission.success_radius_m,
-    )
-
-
 def build_planner(name: str, mission: MissionFile, seed: int, robots: int) -> SearchAlgorithm:
-    """Planner ``name`` for robot 0, with the mission file's ``[algorithms.NAME]`` table."""
-    context = planner_context(mission, seed, robots)
-    return registry.create(name, context, mission.algorithms.get(name, {}))
+    """Planner ``name`` for robot 0, built as ``swarm-agent`` builds it from the mission file."""
+    return registry.create_for_mission(name, mission, ROBOT_ID, seed, robots=robots)
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ import msgspec
 import numpy as np
 
 from swarm_agent.algorithms.base import AlgorithmContext, SearchAlgorithm
-from swarm_agent.config import explain
+from swarm_agent.config import MissionFile, explain
 from swarm_agent.errors import ConfigError, UnknownAlgorithmError
 
 ENTRY_POINT_GROUP = "swarm_search.algorithms"
@@ -107,6 +107,26 @@ def create(
     """
     cls = algorithm_class(name)
     return cls(context, parse_params(name, cls, params or {}))
+
+
+def create_for_mission(
+    name: str, mission: MissionFile, robot_id: int, seed: int, *, robots: int | None = None
+) -> SearchAlgorithm:
+    """Algorithm ``name`` for robot ``robot_id`` as ``swarm-agent`` builds it: the context
+    from the mission file (arena, agent settings, success radius), the robot's seeded RNG
+    and the ``[algorithms.<name>]`` table. ``robots`` overrides the team size."""
+    settings = mission.agent
+    context = AlgorithmContext(
+        robot_id=robot_id,
+        robots=robots or mission.mission.robots,
+        arena=mission.arena,
+        margin_m=settings.arena_margin_m,
+        nominal_speed_mps=settings.nominal_speed_mps,
+        decision_horizon_s=settings.decision_horizon_s,
+        rng=context_seed(seed, robot_id),
+        success_radius_m=mission.mission.success_radius_m,
+    )
+    return create(name, context, mission.algorithms.get(name, {}))
 
 
 def context_seed(seed: int, robot_id: int) -> np.random.Generator:

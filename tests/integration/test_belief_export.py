@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import threading
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import zenoh
 from helpers import (
     Processes,
     agent_command,
+    observer_config,
     read_json,
     sim_command,
     wait_for,
@@ -19,19 +19,8 @@ from helpers import (
 )
 
 from swarm_agent.protocol import Belief, Keys
-from swarm_agent.transport import use_small_runtime
 
 ROBOTS = 4
-
-
-def _observer_config(port: int) -> zenoh.Config:
-    use_small_runtime()
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("peer"))
-    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return conf
 
 
 def test_bs_p_agents_publish_their_belief_while_they_find_the_source(
@@ -59,7 +48,7 @@ def test_bs_p_agents_publish_their_belief_while_they_find_the_source(
             "swarm-sim", sim_command(config, port=port, namespace=namespace, summary=summary_path)
         )
         assert wait_for_text(sim.log_path, "waiting for agents", 30.0), procs.describe()
-        with zenoh.open(_observer_config(port)) as session:
+        with zenoh.open(observer_config(port)) as session:
             subscriber = session.declare_subscriber(f"{keys.prefix}/robot/*/belief", on_sample)
             for robot in range(ROBOTS):
                 command = agent_command(

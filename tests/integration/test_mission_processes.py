@@ -6,7 +6,6 @@ namespace and on its own port, and kills whatever is left when it ends.
 
 from __future__ import annotations
 
-import json
 import os
 import random
 import re
@@ -25,6 +24,7 @@ from helpers import (
     Processes,
     agent_command,
     agents_by_id,
+    observer_config,
     processes_with,
     read_json,
     sim_command,
@@ -34,7 +34,6 @@ from helpers import (
 )
 
 from swarm_agent.protocol import Keys
-from swarm_agent.transport import use_small_runtime
 
 ROBOTS = 4
 MISSION_TIMEOUT_S = 120.0
@@ -168,16 +167,6 @@ def _garbage_keys(keys: Keys, robots: int) -> list[str]:
     return [*per_robot, keys.mission, keys.clock]
 
 
-def _zenoh_config(port: int) -> zenoh.Config:
-    use_small_runtime()
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("peer"))
-    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return conf
-
-
 def _publish_garbage(
     session: zenoh.Session, keys: list[str], stop: threading.Event, sent: list[int]
 ) -> None:
@@ -204,7 +193,7 @@ def test_garbage_on_every_key_is_dropped_and_the_mission_completes(
         mission = start_mission(procs, tmp_path, config, namespace=namespace, port=port)
         assert wait_for_text(mission.sim.log_path, "waiting for agents", 30.0), procs.describe()
         stop = threading.Event()
-        with zenoh.open(_zenoh_config(port)) as session:
+        with zenoh.open(observer_config(port)) as session:
             thread = threading.Thread(
                 target=_publish_garbage,
                 args=(session, _garbage_keys(keys, ROBOTS), stop, sent),

@@ -287,6 +287,16 @@ def test_registry_rejects_unknown_names() -> None:
         ("pso", {"initial_speed_fraction": 1.5}, "algorithms.pso.initial_speed_fraction"),
         ("pso", {"global_": 1.0}, "algorithms.pso.global_"),
         ("random-walk", {"step": 0.3}, "algorithms.random-walk.step"),
+        ("bayes-swarm", {"rays": 10}, "algorithms.bayes-swarm.rays"),
+        ("bayes-swarm", {"rays": 4}, "algorithms.bayes-swarm.rays"),
+        ("bs-p", {"alpha_start": 2}, "algorithms.bs-p.alpha_start"),
+        ("bs-p", {"explore_alpha": -0.1}, "algorithms.bs-p.explore_alpha"),
+        ("naive-gp", {"rings": 1}, "algorithms.naive-gp.rings"),
+        ("bayes-swarm", {"refit_growth": 1.0}, "algorithms.bayes-swarm.refit_growth"),
+        ("bayes-swarm", {"alpha_tau_s": 0.0}, "algorithms.bayes-swarm.alpha_tau_s"),
+        ("bs-p", {"grid_step_m": 0.0}, "algorithms.bs-p.grid_step_m"),
+        ("bs-p", {"beta": "much"}, "algorithms.bs-p.beta"),
+        ("bs-p", {"no_such": 1}, "algorithms.bs-p.no_such"),
     ],
 )
 def test_registry_rejects_bad_params_naming_the_field(

@@ -17,7 +17,6 @@ from swarm_agent.algorithms.base import AlgorithmContext, Point, Proposal, Sampl
 from swarm_agent.algorithms.bayes_swarm import BayesSwarm, BayesSwarmParams, _Frame
 from swarm_agent.algorithms.coverage import CoverageGrid
 from swarm_agent.config import Arena
-from swarm_agent.errors import ConfigError
 
 FloatArray = np.ndarray
 ARENA = Arena()
@@ -705,30 +704,6 @@ def test_only_the_naive_planner_refits_at_every_decision(name: str, fits_after_t
 
 
 # -- 9. parameters -----------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize(
-    ("name", "params", "field"),
-    [
-        ("bayes-swarm", {"rays": 10}, "algorithms.bayes-swarm.rays"),
-        ("bayes-swarm", {"rays": 4}, "algorithms.bayes-swarm.rays"),
-        ("bs-p", {"alpha_start": 2}, "algorithms.bs-p.alpha_start"),
-        ("bs-p", {"explore_alpha": -0.1}, "algorithms.bs-p.explore_alpha"),
-        ("naive-gp", {"rings": 1}, "algorithms.naive-gp.rings"),
-        ("bayes-swarm", {"refit_growth": 1.0}, "algorithms.bayes-swarm.refit_growth"),
-        ("bayes-swarm", {"alpha_tau_s": 0.0}, "algorithms.bayes-swarm.alpha_tau_s"),
-        ("bs-p", {"grid_step_m": 0.0}, "algorithms.bs-p.grid_step_m"),
-        ("bs-p", {"beta": "much"}, "algorithms.bs-p.beta"),
-        ("bs-p", {"no_such": 1}, "algorithms.bs-p.no_such"),
-    ],
-)
-def test_registry_rejects_bad_params_naming_the_field(
-    name: str, params: dict[str, object], field: str
-) -> None:
-    with pytest.raises(ConfigError) as caught:
-        registry.create(name, _context(), params)
-    assert caught.value.field == field
-    assert str(caught.value).startswith(field + ": ")
 
 
 def test_registry_accepts_valid_params() -> None:

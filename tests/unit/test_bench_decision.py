@@ -17,7 +17,6 @@ from sim.bench.decision import (
     build_planner,
     default_decisions,
     measure,
-    planner_context,
     run_decisions,
     warm_samples,
 )
@@ -163,9 +162,10 @@ def test_warm_samples_and_too_small_n() -> None:
     assert default_decisions("bs-p") == 20
 
 
-def test_planner_context_is_the_agents_for_robot_0() -> None:
-    context = planner_context(MISSION, seed=9, robots=4)
+def test_the_planner_gets_the_agents_context_for_robot_0() -> None:
+    context = build_planner("random-walk", MISSION, seed=9, robots=4).context  # draws nothing
     assert (context.robot_id, context.robots, context.arena) == (0, 4, MISSION.arena)
+    assert context.success_radius_m == MISSION.mission.success_radius_m
     assert (context.margin_m, context.nominal_speed_mps, context.decision_horizon_s) == (
         MARGIN,
         SPEED,
@@ -184,7 +184,7 @@ class CountingPlanner(SearchAlgorithm):
     uses_peer_data: ClassVar[bool] = True
 
     def __init__(self) -> None:
-        super().__init__(planner_context(MISSION, seed=1, robots=4))
+        super().__init__(build_planner("random-walk", MISSION, seed=1, robots=4).context)
         self.told: list[tuple[int, Samples]] = []
         self.asks: list[dict[str, Any]] = []
 
