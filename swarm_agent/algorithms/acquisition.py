@@ -62,11 +62,13 @@ def path_sigma(
 def omega(
     points: FloatArray, expected: tuple[float, float], origin: tuple[float, float], reach: float
 ) -> FloatArray:
-    """1 at the expected source location, falling linearly to 0 at the farthest reachable
-    point: ``1 - |x - x*| / (|x_t - x*| + reach)``."""
+    """Closeness to the expected source location x*, scaled to [0, 1] over the reachable
+    disc: 1 at the nearest reachable distance to x*, 0 at the farthest. Scaling to the disc,
+    not to the arena, keeps the pull as strong when x* is far as when it is near."""
     target = np.asarray(expected, dtype=np.float64)
-    span = math.dist(origin, expected) + reach
-    return 1.0 - np.linalg.norm(points - target, axis=-1) / span
+    start = math.dist(origin, expected)
+    nearest, farthest = max(start - reach, 0.0), start + reach
+    return (farthest - np.linalg.norm(points - target, axis=-1)) / (farthest - nearest)
 
 
 def local_penalty(

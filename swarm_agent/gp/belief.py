@@ -13,6 +13,7 @@ fits are rare and still bounded by ``max_fit_points``.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -55,6 +56,12 @@ class Belief(Protocol):
 
 MIN_SCALE_DB = 1.0
 """Floor of the target scale: a near-flat start must not blow the noise up into dB."""
+
+MIN_NOISE_DB = 0.5
+"""Floor of the noise standard deviation in dB, whatever the fit says. The e-puck2's raw
+amplitudes are integers, and at 40 dB a step of one is almost 1 dB: even a noise-free
+field reaches the planner as a staircase, and a GP allowed to fit those steps shrinks its
+length scale to the bound and loses the gradient."""
 
 
 class FieldBelief:
@@ -150,7 +157,7 @@ class FieldBelief:
         self.hyper = fit_hyperparameters(
             data,
             self.hyper,
-            self.bounds,
+            self.bounds_for(scale),
             self.prior,
             extra_starts=extra,
             max_iterations=40 if first else 15,
@@ -160,6 +167,12 @@ class FieldBelief:
         self._field = field
         self._fitted_at = self.samples
         self.fits += 1
+
+    def bounds_for(self, scale: float) -> HyperBounds:
+        """The bounds with the noise floor (``MIN_NOISE_DB``) in this normalisation's units."""
+        low, high = self.bounds.noise_var
+        floor = min((MIN_NOISE_DB / scale) ** 2, high)
+        return replace(self.bounds, noise_var=(max(low, floor), high))
 
     @property
     def field(self) -> SparseField:

@@ -3,7 +3,7 @@
 This is what published Bayes-Swarm implementations do (DESIGN section 7): all raw samples,
 hyperparameters optimised anew each time, O(n^3) per decision. It is here to be measured
 against (``swarm-bench decision``, planner ``naive-gp``), with the same kernel family,
-bounds and normalisation as ``FieldBelief`` so that only the method differs.
+bounds (noise floor included) and normalisation as ``FieldBelief`` so that only the method differs.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
+from swarm_agent.gp.belief import MIN_NOISE_DB
 from swarm_agent.gp.kernel import HyperBounds, Hyperparameters
 
 FloatArray = NDArray[np.float64]
@@ -56,15 +57,19 @@ class RefitEveryDecisionBelief:
         if self._samples < 2:
             return False
         b = self.bounds
+        spl = np.concatenate(self._spl)
+        scale = float(np.std(spl)) or 1.0  # what normalize_y divides by
+        noise_low = min(max(b.noise_var[0], (MIN_NOISE_DB / scale) ** 2), b.noise_var[1])
+        noise_start = min(max(self.hyper.noise_var, noise_low), b.noise_var[1])
         kernel = ConstantKernel(self.hyper.signal_var, b.signal_var) * RBF(
             self.hyper.lengthscale, b.lengthscale
-        ) + WhiteKernel(self.hyper.noise_var, b.noise_var)
+        ) + WhiteKernel(noise_start, (noise_low, b.noise_var[1]))
         model = GaussianProcessRegressor(
             kernel=kernel,
             normalize_y=True,
             random_state=int(self.rng.integers(2**31)),
         )
-        model.fit(np.concatenate(self._x), np.concatenate(self._spl))
+        model.fit(np.concatenate(self._x), spl)
         self._model = model
         params = model.kernel_.get_params()
         self.hyper = Hyperparameters(

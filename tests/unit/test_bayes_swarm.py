@@ -574,11 +574,17 @@ def test_bsp_penalty_is_one_at_the_peer_and_linear_in_distance() -> None:
     assert acquisition.bsp_penalty(points, np.empty((0, 2)), diagonal) == pytest.approx(0.0)
 
 
-def test_omega_is_one_at_the_expected_source_and_zero_at_the_farthest_reachable_point() -> None:
+def test_omega_spans_zero_to_one_over_the_reachable_disc() -> None:
+    """1 at the reachable point nearest x*, 0 at the farthest, whether x* is out of reach
+    (the pull must not fade when x* is far) or within it (then 1 at x* itself)."""
     here, expected, reach = (0.0, 0.0), (0.6, 0.8), 0.48  # |here - expected| = 1
-    away = (-0.48 * 0.6, -0.48 * 0.8)
-    values = acquisition.omega(np.array([expected, here, away]), expected, here, reach)
-    np.testing.assert_allclose(values, [1.0, 1.0 - 1.0 / 1.48, 0.0], atol=1e-12)
+    towards, away = (0.48 * 0.6, 0.48 * 0.8), (-0.48 * 0.6, -0.48 * 0.8)
+    values = acquisition.omega(np.array([towards, here, away]), expected, here, reach)
+    np.testing.assert_allclose(values, [1.0, 0.5, 0.0], atol=1e-12)
+    near = (0.18, 0.24)  # 0.3 m away, within reach
+    farthest = (-0.48 * 0.6, -0.48 * 0.8)
+    values = acquisition.omega(np.array([near, farthest]), near, here, reach)
+    np.testing.assert_allclose(values, [1.0, 0.0], atol=1e-12)
 
 
 def test_log_score_is_the_log_of_the_bayes_swarm_formula() -> None:

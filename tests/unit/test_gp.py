@@ -12,8 +12,10 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from sim.bench.data import DecisionData, generate, paper_mission
+from sim.source import point_source_spl
 from swarm_agent.config import Arena
 from swarm_agent.gp import FieldBelief, HyperBounds, Hyperparameters
+from swarm_agent.gp.belief import MIN_NOISE_DB
 from swarm_agent.gp.cells import CellStore
 from swarm_agent.gp.exact import ExactGP
 from swarm_agent.gp.hyper import PooledData, Prior, fit_hyperparameters, negative_log_posterior
@@ -301,9 +303,22 @@ def test_fitted_noise_is_small_on_clean_data_and_larger_on_noisy_data() -> None:
     def noise_db(belief: FieldBelief) -> float:
         return math.sqrt(belief.hyper.noise_var) * belief.field.scale
 
-    assert noise_db(clean) < 0.3
-    assert noise_db(noisy) > 3.0 * noise_db(clean)
+    assert noise_db(clean) <= MIN_NOISE_DB * 1.05  # at the floor, or near it
+    assert noise_db(noisy) > 2.0 * noise_db(clean)
     assert 0.75 < noise_db(noisy) < 3.0  # the right order of magnitude of 1.5 dB
+
+
+def test_a_quantised_clean_field_keeps_its_length_scale() -> None:
+    """The e-puck2's integer amplitudes turn a noise-free field into ~1 dB steps at 40 dB.
+    Without the noise floor the fit explained the steps with the shortest length scale
+    allowed (0.2 m) and the planner lost the gradient (bs-p clean C3 took twice the ideal)."""
+    rng = np.random.default_rng(8)
+    x = rng.uniform(-1.0, 0.2, 600)
+    y = rng.uniform(-1.0, 0.2, 600)
+    true = point_source_spl(0.00495, (0.85, 0.85), x, y)
+    amplitude = np.maximum(np.rint(10.0 ** ((true - 17.76) / 20.0)), 1.0)
+    belief = _belief(x, y, 17.76 + 20.0 * np.log10(amplitude))
+    assert belief.hyper.lengthscale > 2.0 * belief.bounds.lengthscale[0]
 
 
 def test_fitted_hyperparameters_do_not_depend_on_the_arena_orientation() -> None:
