@@ -61,7 +61,9 @@ class Pose(Message, frozen=True, kw_only=True):
     yaw: float
 
     def __post_init__(self) -> None:
-        if not all(math.isfinite(value) for value in (self.t, self.x, self.y, self.yaw)):
+        # Spelled out: a generator here cost more than the rest of the decode.
+        isfinite = math.isfinite
+        if not (isfinite(self.t) and isfinite(self.x) and isfinite(self.y) and isfinite(self.yaw)):
             raise ValueError("pose has a non-finite value")
 
 
@@ -94,7 +96,8 @@ class Cmd(Message, frozen=True, kw_only=True):
     peers: int = -1
 
     def __post_init__(self) -> None:
-        if not all(math.isfinite(value) for value in (self.t, self.v, self.omega)):
+        isfinite = math.isfinite
+        if not (isfinite(self.t) and isfinite(self.v) and isfinite(self.omega)):
             raise ValueError("cmd has a non-finite value")
 
 

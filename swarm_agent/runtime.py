@@ -491,7 +491,7 @@ class AgentNode:
                     (keys.clock, EdgeDecoder(ClockMessage, drops).handler(self._on_clock))
                 )
             subscribers = [
-                session.declare_subscriber(key, payload_handler(handler))
+                session.declare_subscriber(key, payload_handler(handler, key=key))
                 for key, handler in subscriptions
             ]
             liveliness = session.liveliness()

@@ -145,7 +145,10 @@ def _pin_thread_state() -> None:
 
 
 def payload_handler(
-    handle: Callable[[str, bytes], None], *, on_error: Callable[[BaseException], None] | None = None
+    handle: Callable[[str, bytes], None],
+    *,
+    key: str | None = None,
+    on_error: Callable[[BaseException], None] | None = None,
 ) -> zenoh.handlers.Callback[zenoh.Sample]:
     """Adapt a (key, payload) handler to a Zenoh subscriber callback.
 
@@ -154,17 +157,21 @@ def payload_handler(
     a thread switch per message and loses the order between subscribers. Handlers must
     therefore be short and never wait for other messages.
 
+    ``key`` is the subscription's key expression. Without a wildcard it is the key of
+    every sample, and is passed as it is instead of being read from each sample.
+
     An exception escaping a handler would be printed by Zenoh and lost; here it is logged
     with its key, and the subscriber keeps running.
     """
+    fixed = key if key is not None and "*" not in key else None
 
     def callback(sample: zenoh.Sample) -> None:
         _pin_thread_state()
-        key = str(sample.key_expr)
+        sample_key = fixed if fixed is not None else str(sample.key_expr)
         try:
-            handle(key, sample.payload.to_bytes())
+            handle(sample_key, sample.payload.to_bytes())
         except Exception as error:
-            log.exception("handler for %s failed", key)
+            log.exception("handler for %s failed", sample_key)
             if on_error is not None:
                 on_error(error)
 
