@@ -50,7 +50,7 @@ class MicrophoneArray:
         # Plain floats: four numpy elements cost more in overhead than in arithmetic, and
         # this runs for every robot at every tick.
         c, s = math.cos(yaw), math.sin(yaw)
-        true_spl = self.field.true_spl
+        true_spl = self.field.true_spl_at
         levels = [true_spl(x + c * ox - s * oy, y + s * ox + c * oy) for ox, oy in self._offsets]
         noisy = noise.apply_levels(levels)
         to_amplitude = self.calibration.to_amplitude

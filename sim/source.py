@@ -26,6 +26,7 @@ FloatArray = NDArray[np.float64]
 Point = tuple[float, float]
 
 _LN10_OVER_10 = math.log(10.0) / 10.0
+_SQRT2 = math.sqrt(2.0)
 
 
 @overload
@@ -50,11 +51,16 @@ def _point_spl(
 ) -> float | FloatArray:
     sx, sy = source_xy
     if isinstance(x, int | float) and isinstance(y, int | float):
-        r = max(math.hypot(x - sx, y - sy), MIN_DISTANCE_M)
-        return 20.0 * math.log10(p0_pa / (math.sqrt(2.0) * r) / P_REF_PA)
+        return _scalar_point_spl(p0_pa, source_xy, x, y)
     dist = np.hypot(np.asarray(x, dtype=np.float64) - sx, np.asarray(y, dtype=np.float64) - sy)
     r_arr = np.maximum(dist, MIN_DISTANCE_M)
     return np.asarray(20.0 * np.log10(p0_pa / (math.sqrt(2.0) * r_arr) / P_REF_PA))
+
+
+def _scalar_point_spl(p0_pa: float, source_xy: Point, x: float, y: float) -> float:
+    sx, sy = source_xy
+    r = max(math.hypot(x - sx, y - sy), MIN_DISTANCE_M)
+    return 20.0 * math.log10(p0_pa / (_SQRT2 * r) / P_REF_PA)
 
 
 @overload
@@ -147,6 +153,16 @@ class SoundField:
         if isinstance(direct, float) and isinstance(image, float):
             return energetic_sum_scalar(direct, image + reflection.gain_db)
         return _energetic_sum(direct, image + reflection.gain_db)
+
+    def true_spl_at(self, x: float, y: float) -> float:
+        """``true_spl`` of one point given as two floats, without the type dispatch."""
+        source = self.source
+        direct = _scalar_point_spl(source.p0_pa, self.position, x, y)
+        reflection = source.reflection
+        if reflection is None:
+            return direct
+        image = _scalar_point_spl(source.p0_pa, reflection.position, x, y)
+        return energetic_sum_scalar(direct, image + reflection.gain_db)
 
     def noise(self, driving_fraction: float, rng: np.random.Generator) -> PacketNoise:
         """Draw the noise of one packet.

@@ -62,6 +62,13 @@ def test_reflection_makes_a_local_maximum_at_its_position() -> None:
     assert field.true_spl(0.0, 0.0) > plain.true_spl(0.0, 0.0)
 
 
+@pytest.mark.parametrize("reflection", [None, Reflection(position=(-0.5, -0.5))])
+def test_true_spl_at_a_point_is_true_spl_to_the_bit(reflection: Reflection | None) -> None:
+    field = SoundField(Source(position=(0.85, 0.85), reflection=reflection))
+    for x, y in [(0.0, 0.0), (0.85, 0.85), (0.851, 0.849), (-0.9, 0.7), (-0.5, -0.5)]:
+        assert field.true_spl_at(x, y) == field.true_spl(x, y)
+
+
 def test_clean_noise_changes_nothing() -> None:
     field = SoundField(Source(noise="clean"))
     noise = field.noise(1.0, np.random.default_rng(0))
