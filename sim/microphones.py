@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from sim.source import FloatArray, PacketNoise, SoundField
+from sim.source import FloatArray, SoundField
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.epuck import mic_offsets_m
 
@@ -41,18 +41,12 @@ class MicrophoneArray:
         rng: np.random.Generator,
     ) -> tuple[int, int, int, int]:
         """One packet of raw amplitudes (0..4095), noise drawn from ``rng``."""
-        return self.packet_with(x, y, yaw, self.field.noise(driving_fraction, rng))
-
-    def packet_with(
-        self, x: float, y: float, yaw: float, noise: PacketNoise
-    ) -> tuple[int, int, int, int]:
-        """One packet of raw amplitudes (0..4095) with the given noise."""
         # Plain floats: four numpy elements cost more in overhead than in arithmetic, and
         # this runs for every robot at every tick.
         c, s = math.cos(yaw), math.sin(yaw)
-        true_spl = self.field.true_spl_at
+        true_spl = self.field.true_spl
         levels = [true_spl(x + c * ox - s * oy, y + s * ox + c * oy) for ox, oy in self._offsets]
-        noisy = noise.apply_levels(levels)
+        noisy = self.field.noise(driving_fraction, rng).apply_levels(levels)
         to_amplitude = self.calibration.to_amplitude
         return (
             to_amplitude(noisy[0]),

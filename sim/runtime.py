@@ -102,14 +102,11 @@ class SimNode:
         self._mic_every = 1
         self._lag = mission.sim.lag_ticks
         self._sensor_cache: tuple[int, list[tuple[str, bytes]]] | None = None
-        self._cmd_keys = {keys.cmd(robot): robot for robot in self.robots}
 
     # -- callbacks ---------------------------------------------------------------------
 
     def _on_cmd(self, key: str, cmd: Cmd) -> None:
-        robot = self._cmd_keys.get(key)
-        if robot is None:
-            robot = self.keys.robot_id_of(key)
+        robot = self.keys.robot_id_of(key)
         if robot not in self._answers:
             self.drops.drop(key, f"no robot {robot} in this world")
             return

@@ -26,7 +26,6 @@ FloatArray = NDArray[np.float64]
 Point = tuple[float, float]
 
 _LN10_OVER_10 = math.log(10.0) / 10.0
-_SQRT2 = math.sqrt(2.0)
 
 
 @overload
@@ -51,16 +50,11 @@ def _point_spl(
 ) -> float | FloatArray:
     sx, sy = source_xy
     if isinstance(x, int | float) and isinstance(y, int | float):
-        return _scalar_point_spl(p0_pa, source_xy, x, y)
+        r = max(math.hypot(x - sx, y - sy), MIN_DISTANCE_M)
+        return 20.0 * math.log10(p0_pa / (math.sqrt(2.0) * r) / P_REF_PA)
     dist = np.hypot(np.asarray(x, dtype=np.float64) - sx, np.asarray(y, dtype=np.float64) - sy)
     r_arr = np.maximum(dist, MIN_DISTANCE_M)
     return np.asarray(20.0 * np.log10(p0_pa / (math.sqrt(2.0) * r_arr) / P_REF_PA))
-
-
-def _scalar_point_spl(p0_pa: float, source_xy: Point, x: float, y: float) -> float:
-    sx, sy = source_xy
-    r = max(math.hypot(x - sx, y - sy), MIN_DISTANCE_M)
-    return 20.0 * math.log10(p0_pa / (_SQRT2 * r) / P_REF_PA)
 
 
 @overload
@@ -154,133 +148,35 @@ class SoundField:
             return energetic_sum_scalar(direct, image + reflection.gain_db)
         return _energetic_sum(direct, image + reflection.gain_db)
 
-    def true_spl_at(self, x: float, y: float) -> float:
-        """``true_spl`` of one point given as two floats, without the type dispatch."""
-        source = self.source
-        direct = _scalar_point_spl(source.p0_pa, self.position, x, y)
-        reflection = source.reflection
-        if reflection is None:
-            return direct
-        image = _scalar_point_spl(source.p0_pa, reflection.position, x, y)
-        return energetic_sum_scalar(direct, image + reflection.gain_db)
-
     def noise(self, driving_fraction: float, rng: np.random.Generator) -> PacketNoise:
         """Draw the noise of one packet.
 
         ``driving_fraction`` is the faster wheel's speed over the firmware limit (0..1);
         only the lab-like variant uses it. Lab-like always draws the same count of numbers,
         so a robot's noise stream does not shift with whether it happens to be driving.
-        ``NoiseStream`` draws the same model a block of packets at a time.
         """
         variant = self.source.noise
+        model = self.source.noise_model
         if variant == "clean":
             return CLEAN
         if variant == "noisy":
-            return self.noisy_packet(float(rng.standard_normal()))
-        return self.lab_packet(
-            driving_fraction,
-            float(rng.standard_normal()),
-            float(rng.random()),
-            int(rng.integers(MIC_COUNT)),
-            float(rng.random()),
-            float(rng.standard_normal()),
-        )
-
-    def noisy_packet(self, z: float) -> PacketNoise:
-        """The ``noisy`` noise of one packet for one standard normal draw ``z``."""
-        return PacketNoise(offset_db=self.source.noise_model.sigma_db * z)
-
-    def lab_packet(  # noqa: PLR0917 - one argument per random variate
-        self,
-        driving_fraction: float,
-        z_common: float,
-        u_outlier: float,
-        mic: int,
-        u_spike: float,
-        z_jitter: float,
-    ) -> PacketNoise:
-        """The ``lab-like`` noise of one packet for its five variates.
-
-        ``z_common`` and ``z_jitter`` are standard normal, ``u_outlier`` and ``u_spike``
-        uniform in [0, 1), ``mic`` uniform in 0..3.
-        """
-        model = self.source.noise_model
+            return PacketNoise(offset_db=float(rng.normal(0.0, model.sigma_db)))
         s = min(max(float(driving_fraction), 0.0), 1.0)
-        common = model.lab_sigma_db * z_common
-        jitter = model.motor_noise_db * s * z_jitter
+        common = float(rng.normal(0.0, model.lab_sigma_db))
+        outlier_draw = float(rng.random())
+        mic = int(rng.integers(MIC_COUNT))
+        low, high = model.outlier_db
+        spike = float(rng.uniform(low, high))
+        jitter = float(rng.normal(0.0, model.motor_noise_db * s))
+        spikes = [0.0] * MIC_COUNT
+        outlier_mic: int | None = None
+        if outlier_draw < model.outlier_probability:
+            spikes[mic] = spike
+            outlier_mic = mic
         floor = model.motor_noise_floor_db + 10.0 * math.log10(s) if s > 0.0 else None
-        if u_outlier < model.outlier_probability:
-            low, high = model.outlier_db
-            spikes = [0.0] * MIC_COUNT
-            spikes[mic] = low + (high - low) * u_spike
-            return PacketNoise(
-                offset_db=common + jitter,
-                spikes_db=(spikes[0], spikes[1], spikes[2], spikes[3]),
-                floor_db=floor,
-                outlier_mic=mic,
-            )
-        return PacketNoise(offset_db=common + jitter, floor_db=floor)
-
-
-NOISE_BLOCK = 512
-"""Packets of noise a ``NoiseStream`` draws at once."""
-
-
-class NoiseStream:
-    """One robot's packet noise, drawn from its own generator a block of packets at a time.
-
-    The simulator needs one packet per robot per tick; drawing each packet's variates with
-    separate numpy calls (five for lab-like) cost more than the rest of the packet. A block
-    costs the same few calls for ``block`` packets. The variates are laid out in the stream
-    differently from ``SoundField.noise`` (a block of each in turn), but just as repeatably:
-    packet k of a robot depends only on the generator's seed and k. ``noisy`` draws the
-    very same numbers as ``SoundField.noise`` would.
-    """
-
-    def __init__(
-        self, field: SoundField, rng: np.random.Generator, block: int = NOISE_BLOCK
-    ) -> None:
-        if block < 1:
-            raise ValueError("block must be at least 1")
-        self.field = field
-        self.rng = rng
-        self.block = block
-        self._variant = field.source.noise
-        self._columns: list[list[float]] = []
-        self._next = 0
-        self._size = 0
-
-    def _refill(self) -> None:
-        rng, n = self.rng, self.block
-        if self._variant == "noisy":
-            self._columns = [rng.standard_normal(n).tolist()]
-        else:
-            self._columns = [
-                rng.standard_normal(n).tolist(),
-                rng.random(n).tolist(),
-                rng.integers(MIC_COUNT, size=n).tolist(),
-                rng.random(n).tolist(),
-                rng.standard_normal(n).tolist(),
-            ]
-        self._next = 0
-        self._size = n
-
-    def next(self, driving_fraction: float) -> PacketNoise:
-        """The noise of the next packet (see ``SoundField.noise``)."""
-        if self._variant == "clean":
-            return CLEAN
-        if self._next == self._size:
-            self._refill()
-        i = self._next
-        self._next = i + 1
-        columns = self._columns
-        if self._variant == "noisy":
-            return self.field.noisy_packet(columns[0][i])
-        return self.field.lab_packet(
-            driving_fraction,
-            columns[0][i],
-            columns[1][i],
-            int(columns[2][i]),
-            columns[3][i],
-            columns[4][i],
+        return PacketNoise(
+            offset_db=common + jitter,
+            spikes_db=(spikes[0], spikes[1], spikes[2], spikes[3]),
+            floor_db=floor,
+            outlier_mic=outlier_mic,
         )

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 
 from sim.microphones import MicrophoneArray
-from sim.source import NoiseStream, SoundField
+from sim.source import SoundField
 from swarm_agent import epuck
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import Case, MissionFile
@@ -30,7 +30,6 @@ RANDOM_MIN_SEPARATION_M = 0.12
 RANDOM_START_ATTEMPTS = 10_000
 _STRAIGHT_OMEGA = 1e-9
 _TIME_EPS = 1e-9
-MOTOR_BLOCK = 512  # motor noise draws per robot at once (an even count: two per command)
 
 
 @dataclass
@@ -107,8 +106,6 @@ class World:
         self._overlapping: set[tuple[int, int]] = set()
         self._motor_rngs: list[np.random.Generator] = []
         self._mic_rngs: list[np.random.Generator] = []
-        self._mic_noise: list[NoiseStream] = []
-        self._motor_normals: list[list[float]] = []
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -121,8 +118,6 @@ class World:
         streams = [seq.spawn(2) for seq in robot_seqs]
         self._motor_rngs = [np.random.default_rng(motor) for motor, _ in streams]
         self._mic_rngs = [np.random.default_rng(mic) for _, mic in streams]
-        self._mic_noise = [NoiseStream(self.field, rng) for rng in self._mic_rngs]
-        self._motor_normals = [[] for _ in self._motor_rngs]
         starts = self._start_positions(layout_rng)
         self.robots = []
         for i, (x, y) in enumerate(starts):
@@ -178,13 +173,7 @@ class World:
         body = self.robots[robot]
         left, right = epuck.wheel_speeds_mps(*epuck.clamp_twist(v, omega))
         sigma = self.mission.sim.motor_noise
-        normals = self._motor_normals[robot]
-        if not normals:
-            # A block of standard normals at a time, consumed from the end: the same
-            # numbers, in the same order, as one ``normal(1.0, sigma, size=2)`` per call.
-            normals.extend(reversed(self._motor_rngs[robot].standard_normal(MOTOR_BLOCK).tolist()))
-        gain_left = 1.0 + sigma * normals.pop()
-        gain_right = 1.0 + sigma * normals.pop()
+        gain_left, gain_right = self._motor_rngs[robot].normal(1.0, sigma, size=2)
         limit = epuck.MAX_WHEEL_SPEED_MPS
         left = min(max(float(left * gain_left), -limit), limit)
         right = min(max(float(right * gain_right), -limit), limit)
@@ -260,8 +249,13 @@ class World:
     def mic_packet(self, robot: int) -> tuple[int, int, int, int]:
         """One raw microphone packet at the robot's current pose, with its own noise stream."""
         body = self.robots[robot]
-        noise = self._mic_noise[robot].next(self.driving_fraction(robot))
-        return self.microphones.packet_with(body.x, body.y, body.yaw, noise)
+        return self.microphones.packet(
+            body.x,
+            body.y,
+            body.yaw,
+            driving_fraction=self.driving_fraction(robot),
+            rng=self._mic_rngs[robot],
+        )
 
     def ideal_time_s(self, nominal_speed: float) -> float:
         """Time the nearest robot needs to drive straight into the success radius."""

@@ -66,7 +66,6 @@ class DecisionRequest:
 class _Peer:
     plan: Plan
     received_at: float
-    neighbour: Neighbour  # what the navigator needs of the plan, made once per plan
 
 
 @dataclass
@@ -281,8 +280,7 @@ class AgentCore:
         previous = self._peers.get(plan.robot)
         if previous is not None and plan.seq <= previous.plan.seq:
             return
-        neighbour = Neighbour(plan.robot, plan.x, plan.y, plan.activity == "driving")
-        self._peers[plan.robot] = _Peer(plan, now, neighbour)
+        self._peers[plan.robot] = _Peer(plan, now)
         if previous is None or previous.plan.waypoint != plan.waypoint:
             self._inbox_plans.append((plan.robot, plan.waypoint))
 
@@ -300,7 +298,9 @@ class AgentCore:
 
     def neighbours(self, now: float) -> list[Neighbour]:
         return [
-            p.neighbour for p in self._peers.values() if now - p.received_at <= PEER_PLAN_TIMEOUT_S
+            Neighbour(p.plan.robot, p.plan.x, p.plan.y, p.plan.activity == "driving")
+            for p in self._peers.values()
+            if now - p.received_at <= PEER_PLAN_TIMEOUT_S
         ]
 
     def step(self, now: float, dt: float) -> StepOutput:

@@ -196,12 +196,6 @@ class Navigator:
             return NavCommand(v=0.0, omega=0.0, arrived=True, yielding=False)
 
         course = math.atan2(dy, dx)
-        # Every rule below is about peers nearer than the safe or the contact distance;
-        # seeing the others (two atan2 and an object each, every step) was most of the time
-        # spent here, and dropping them changes no outcome.
-        reach = max(settings.safe_distance_m, CONTACT_DISTANCE_M)
-        hypot = math.hypot
-        neighbours = [peer for peer in neighbours if hypot(peer.x - x, peer.y - y) < reach]
         seen = [self._see(peer, x, y, yaw, course) for peer in neighbours]
         if self._must_yield(neighbours, seen):
             if self._yielded_s < self.yield_patience_s:

@@ -62,9 +62,7 @@ class Pose(Message, frozen=True, kw_only=True):
     yaw: float
 
     def __post_init__(self) -> None:
-        # Spelled out: a generator here cost more than the rest of the decode.
-        isfinite = math.isfinite
-        if not (isfinite(self.t) and isfinite(self.x) and isfinite(self.y) and isfinite(self.yaw)):
+        if not all(math.isfinite(value) for value in (self.t, self.x, self.y, self.yaw)):
             raise ValueError("pose has a non-finite value")
 
 
@@ -97,8 +95,7 @@ class Cmd(Message, frozen=True, kw_only=True):
     peers: int = -1
 
     def __post_init__(self) -> None:
-        isfinite = math.isfinite
-        if not (isfinite(self.t) and isfinite(self.v) and isfinite(self.omega)):
+        if not all(math.isfinite(value) for value in (self.t, self.v, self.omega)):
             raise ValueError("cmd has a non-finite value")
 
 

@@ -58,10 +58,6 @@ MAX_TICK_JUMP = 10_000
 MAX_TIME_JUMP_S = 100.0
 
 
-def _sensor_order(message: Pose | MicPacket) -> tuple[float, bool]:
-    return message.t, isinstance(message, MicPacket)
-
-
 @dataclass(frozen=True)
 class _Deferred:
     """A lockstep tick stepped on Zenoh's thread whose decision runs on the control thread."""
@@ -93,7 +89,6 @@ class AgentNode:
         self.stop = threading.Event()
         self._lock = threading.RLock()
         self._arrived = threading.Condition(self._lock)
-        self._barrier_waits = 0  # threads in ``_arrived.wait``; guarded by ``_lock``
         self._ticks: queue.SimpleQueue[ClockMessage | _Deferred] = queue.SimpleQueue()
         self._tick_lock = threading.Lock()
         self._order = threading.Lock()
@@ -116,40 +111,18 @@ class AgentNode:
         with self._arrived:
             if self._simulated:
                 self._early.append(message)
-                self._wake_barrier()
+                self._arrived.notify_all()
             elif isinstance(message, Pose):
                 self.core.on_pose(message, self.clock.now())
             else:
                 self.core.on_mic(message, self.clock.now())
 
-    def _wake_barrier(self) -> None:
-        """Wake a barrier waiting for messages (caller holds ``_lock``).
-
-        Most messages arrive with nobody waiting; ``notify_all`` would still build its
-        list of waiters for each of them.
-        """
-        if self._barrier_waits:
-            self._arrived.notify_all()
-
-    def _wait_arrival(self, timeout: float) -> None:
-        """Wait (holding ``_lock``) until a callback wakes the barrier or ``timeout`` passes."""
-        self._barrier_waits += 1
-        try:
-            self._arrived.wait(timeout)
-        finally:
-            self._barrier_waits -= 1
-
     def _have_sensors(self, message: ClockMessage) -> bool:
         # The tick's own packets (the same float the simulator stamped), not later ones.
-        t = message.t
-        pose = False
-        mic = not message.mic
-        for m in self._early:
-            if m.t == t:
-                if isinstance(m, Pose):
-                    pose = True
-                else:
-                    mic = True
+        pose = any(isinstance(m, Pose) and m.t == message.t for m in self._early)
+        mic = not message.mic or any(
+            isinstance(m, MicPacket) and m.t == message.t for m in self._early
+        )
         return pose and mic
 
     def _release_early(self, now: float) -> None:
@@ -162,15 +135,11 @@ class AgentNode:
         """
         if not self._early:
             return
-        due: list[Pose | MicPacket] = []
-        keep: list[Pose | MicPacket] = []
-        for m in self._early:
-            (due if m.t <= now else keep).append(m)
-        self._early = keep
+        due = [m for m in self._early if m.t <= now]
+        self._early = [m for m in self._early if m.t > now]
         # Poses before microphone packets of the same time: a sample takes the pose of
         # its own tick, whichever subscriber happened to deliver first.
-        due.sort(key=_sensor_order)
-        for message in due:
+        for message in sorted(due, key=lambda m: (m.t, isinstance(m, MicPacket))):
             if isinstance(message, Pose):
                 self.core.on_pose(message, now)
             else:
@@ -200,7 +169,7 @@ class AgentNode:
             return
         with self._arrived:
             self.core.on_peer_obs(batch)
-            self._wake_barrier()
+            self._arrived.notify_all()
 
     def _on_plan(self, key: str, plan: Plan) -> None:
         if self.keys.robot_id_of(key) != plan.robot:
@@ -208,7 +177,7 @@ class AgentNode:
             return
         with self._arrived:
             self.core.on_peer_plan(plan, self.clock.now())
-            self._wake_barrier()
+            self._arrived.notify_all()
 
     def _on_join(self, key: str) -> None:
         robot = self.keys.robot_id_of(key)
@@ -225,7 +194,7 @@ class AgentNode:
         self._peers.discard(robot)
         with self._arrived:
             self.core.on_peer_left(robot)
-            self._wake_barrier()  # a barrier may be waiting for this peer
+            self._arrived.notify_all()  # a barrier may be waiting for this peer
         log.warning("peer %d left (%d peers)", robot, len(self._peers))
 
     def _on_clock(self, key: str, message: ClockMessage) -> None:
@@ -347,7 +316,7 @@ class AgentNode:
                     self.core.stats.barrier_timeouts += 1
                     log.warning("tick %d: no pose or microphone packet of this tick", message.tick)
                     break
-                self._wait_arrival(remaining)
+                self._arrived.wait(remaining)
             self._release_early(message.t)
             while (missing := self.core.missing_for(message.sent)) > 0:
                 remaining = deadline - time.monotonic()
@@ -360,7 +329,7 @@ class AgentNode:
                         BARRIER_TIMEOUT_S,
                     )
                     break
-                self._wait_arrival(remaining)
+                self._arrived.wait(remaining)
             self.core.release(message.sent, message.t)
 
     # -- control -------------------------------------------------------------------------
@@ -506,7 +475,7 @@ class AgentNode:
                     (keys.clock, EdgeDecoder(ClockMessage, drops).handler(self._on_clock))
                 )
             subscribers = [
-                session.declare_subscriber(key, payload_handler(handler, key=key))
+                session.declare_subscriber(key, payload_handler(handler))
                 for key, handler in subscriptions
             ]
             liveliness = session.liveliness()

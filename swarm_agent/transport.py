@@ -9,11 +9,9 @@ this module.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import logging
 import os
-import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -125,30 +123,8 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
         raise ConfigError("zenoh", f"cannot open a session: {error}") from None
 
 
-_thread_state = threading.local()
-
-
-def _pin_thread_state() -> None:
-    """Keep the Python thread state of the calling (Zenoh) thread alive between callbacks.
-
-    Zenoh's threads are not Python threads: for every callback pyo3 calls
-    ``PyGILState_Ensure``, which creates a fresh thread state, and ``PyGILState_Release``,
-    which destroys it again. On CPython 3.11 each new thread state maps (and then unmaps)
-    its frame stack, so every message cost an ``mmap``, a page fault and an ``munmap``
-    with a TLB shoot-down across cores. One extra ``PyGILState_Ensure``, never released,
-    keeps the thread state for the thread's lifetime, as the C-API documentation advises
-    for foreign threads that call into Python often.
-    """
-    if not getattr(_thread_state, "pinned", False):
-        ctypes.pythonapi.PyGILState_Ensure()
-        _thread_state.pinned = True
-
-
 def payload_handler(
-    handle: Callable[[str, bytes], None],
-    *,
-    key: str | None = None,
-    on_error: Callable[[BaseException], None] | None = None,
+    handle: Callable[[str, bytes], None], *, on_error: Callable[[BaseException], None] | None = None
 ) -> zenoh.handlers.Callback[zenoh.Sample]:
     """Adapt a (key, payload) handler to a Zenoh subscriber callback.
 
@@ -157,21 +133,16 @@ def payload_handler(
     a thread switch per message and loses the order between subscribers. Handlers must
     therefore be short and never wait for other messages.
 
-    ``key`` is the subscription's key expression. Without a wildcard it is the key of
-    every sample, and is passed as it is instead of being read from each sample.
-
     An exception escaping a handler would be printed by Zenoh and lost; here it is logged
     with its key, and the subscriber keeps running.
     """
-    fixed = key if key is not None and "*" not in key else None
 
     def callback(sample: zenoh.Sample) -> None:
-        _pin_thread_state()
-        sample_key = fixed if fixed is not None else str(sample.key_expr)
+        key = str(sample.key_expr)
         try:
-            handle(sample_key, sample.payload.to_bytes())
+            handle(key, sample.payload.to_bytes())
         except Exception as error:
-            log.exception("handler for %s failed", sample_key)
+            log.exception("handler for %s failed", key)
             if on_error is not None:
                 on_error(error)
 
@@ -184,7 +155,6 @@ def liveliness_handler(
     """Adapt join/leave handlers to a liveliness subscriber callback."""
 
     def callback(sample: zenoh.Sample) -> None:
-        _pin_thread_state()
         key = str(sample.key_expr)
         try:
             if sample.kind == zenoh.SampleKind.DELETE:

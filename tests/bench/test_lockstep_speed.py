@@ -30,11 +30,9 @@ def test_lockstep_speed(tmp_path: Path) -> None:
     records = [_one_run(tmp_path / f"run-{i}") for i in range(RUNS)]
     speeds = [float(r["sim_seconds_per_wall_second"]) for r in records]  # type: ignore[arg-type]
     median = statistics.median(speeds)
-    cpu = statistics.median(float(r["cpu_s_per_simulated_s"]) for r in records)  # type: ignore[arg-type]
     report = {
         "benchmark": "lockstep-speed",
         "median_sim_seconds_per_wall_second": median,
-        "median_cpu_s_per_simulated_s": cpu,
         "target": TARGET,
         "runs": records,
     }
@@ -42,15 +40,13 @@ def test_lockstep_speed(tmp_path: Path) -> None:
     (RESULTS / "lockstep.json").write_text(json.dumps(report, indent=2) + "\n")
     print(
         f"\nlockstep: median {median:.1f} simulated s per wall s over {RUNS} runs "
-        f"({', '.join(f'{s:.1f}' for s in speeds)}), median {cpu:.4f} CPU s per simulated s "
-        f"-> {RESULTS / 'lockstep.json'}"
+        f"({', '.join(f'{s:.1f}' for s in speeds)}) -> {RESULTS / 'lockstep.json'}"
     )
     assert median >= TARGET, f"median {median:.1f} simulated s per wall s, target {TARGET}"
 
 
 def _one_run(tmp_path: Path) -> dict[str, object]:
     out = tmp_path / "out"
-    load = os.getloadavg()[0]
     started = time.monotonic()
     subprocess.run(
         [sys.executable, "-m", "sim.harness.cli", "run", str(MISSION), "--out", str(out)],
@@ -75,12 +71,6 @@ def _one_run(tmp_path: Path) -> dict[str, object]:
         "whole_run_wall_s": wall,
         "sim_cpu_ms_per_tick": 1e3 * summary["cpu_s"] / summary["ticks"],
         "agent_cpu_ms_per_tick": [1e3 * a["cpu_s"] / summary["ticks"] for a in agents],
-        # CPU of the simulator and every agent (whole processes, start-up included) per
-        # simulated second: it depends less than the wall figure on what else runs on the
-        # machine, though identical runs still differ by up to 15 % on a shared VM.
-        "cpu_s_per_simulated_s": (summary["cpu_s"] + sum(a["cpu_s"] for a in agents))
-        / summary["mission_time_s"],
-        "load_average_1min_at_start": load,
         "cores": os.cpu_count(),
     }
     assert summary["mission_time_s"] >= 299.0, "the benchmark mission ended early"

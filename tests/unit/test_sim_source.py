@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim.microphones import MicrophoneArray
-from sim.source import NoiseStream, PacketNoise, SoundField, energetic_sum, point_source_spl
+from sim.source import PacketNoise, SoundField, energetic_sum, point_source_spl
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import NoiseModel, Reflection, Source
 from swarm_agent.epuck import mic_offsets_m
@@ -60,13 +60,6 @@ def test_reflection_makes_a_local_maximum_at_its_position() -> None:
     assert at == pytest.approx(84.86 - 6.0, abs=0.1)
     assert field.true_spl(0.85, 0.85) > at
     assert field.true_spl(0.0, 0.0) > plain.true_spl(0.0, 0.0)
-
-
-@pytest.mark.parametrize("reflection", [None, Reflection(position=(-0.5, -0.5))])
-def test_true_spl_at_a_point_is_true_spl_to_the_bit(reflection: Reflection | None) -> None:
-    field = SoundField(Source(position=(0.85, 0.85), reflection=reflection))
-    for x, y in [(0.0, 0.0), (0.85, 0.85), (0.851, 0.849), (-0.9, 0.7), (-0.5, -0.5)]:
-        assert field.true_spl_at(x, y) == field.true_spl(x, y)
 
 
 def test_clean_noise_changes_nothing() -> None:
@@ -134,54 +127,6 @@ def test_lab_like_draw_count_does_not_depend_on_driving() -> None:
     field.noise(0.0, a)
     field.noise(1.0, b)
     assert a.random() == b.random()
-
-
-def test_noise_stream_draws_the_noisy_offsets_that_per_packet_draws_would() -> None:
-    field = SoundField(Source(noise="noisy", noise_model=NoiseModel(sigma_db=1.5)))
-    stream = NoiseStream(field, np.random.default_rng(6), block=7)
-    rng = np.random.default_rng(6)
-    assert [stream.next(0.0) for _ in range(30)] == [field.noise(0.0, rng) for _ in range(30)]
-
-
-def test_noise_stream_of_clean_noise_draws_nothing() -> None:
-    rng = np.random.default_rng(7)
-    stream = NoiseStream(SoundField(Source(noise="clean")), rng)
-    assert stream.next(1.0) == PacketNoise()
-    assert rng.random() == np.random.default_rng(7).random()
-
-
-def test_noise_stream_is_repeatable_and_does_not_shift_with_driving() -> None:
-    field = _lab_field(outlier_probability=0.3)
-    parked = NoiseStream(field, np.random.default_rng(8), block=5)
-    driving = NoiseStream(field, np.random.default_rng(8), block=5)
-    again = NoiseStream(field, np.random.default_rng(8), block=5)
-    a = [parked.next(0.0) for _ in range(23)]
-    b = [driving.next(1.0) for _ in range(23)]
-    assert a == [again.next(0.0) for _ in range(23)]
-    assert [n.outlier_mic for n in a] == [n.outlier_mic for n in b]
-    assert [n.spikes_db for n in a] == [n.spikes_db for n in b]
-    assert all(n.floor_db is None for n in a)
-    assert all(n.floor_db == pytest.approx(50.0) for n in b)
-
-
-def test_noise_stream_lab_like_has_the_model_statistics() -> None:
-    field = _lab_field(outlier_probability=0.1)
-    stream = NoiseStream(field, np.random.default_rng(9))
-    draws = [stream.next(0.0) for _ in range(20_000)]
-    spiked = [d for d in draws if d.outlier_mic is not None]
-    assert len(spiked) / len(draws) == pytest.approx(0.1, rel=0.1)
-    assert {d.outlier_mic for d in spiked} == {0, 1, 2, 3}
-    for d in spiked:
-        assert 15.0 <= d.spikes_db[d.outlier_mic] <= 40.0
-        assert sum(1 for spike in d.spikes_db if spike != 0.0) == 1
-    calm = [d.offset_db for d in draws if d.outlier_mic is None]
-    assert np.std(calm) == pytest.approx(2.0, rel=0.05)
-    assert abs(np.mean(calm)) < 0.05
-    true = [45.0, 45.0, 45.0, 45.0]
-    moving = [stream.next(1.0) for _ in range(5_000)]
-    driving = np.array([d.apply(true)[0] for d in moving if d.outlier_mic is None])
-    assert np.mean(driving) == pytest.approx(energetic_sum(45.0, 50.0), abs=0.15)
-    assert np.std(driving) == pytest.approx(math.hypot(2.0, 3.0), rel=0.05)
 
 
 def test_clean_packet_maps_back_to_the_true_spl_within_quantisation() -> None:
