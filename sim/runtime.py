@@ -40,6 +40,7 @@ from swarm_agent.protocol import (
     encode,
 )
 from swarm_agent.transport import (
+    LeaveCheck,
     fast_publisher,
     liveliness_handler,
     open_session,
@@ -356,8 +357,11 @@ class SimNode:
             cmd_sub = session.declare_subscriber(
                 keys.cmd("*"), payload_handler(EdgeDecoder(Cmd, self.drops).handler(self._on_cmd))
             )
+            leave_check = LeaveCheck(session, self._on_join)
             alive_sub = session.liveliness().declare_subscriber(
-                keys.alive("*"), liveliness_handler(self._on_join, self._on_leave), history=True
+                keys.alive("*"),
+                liveliness_handler(self._on_join, self._on_leave, after_leave=leave_check),
+                history=True,
             )
             if self._wait_for_agents():
                 self.phase = "running"
@@ -390,6 +394,7 @@ class SimNode:
                 self.drops.total,
             )
             cmd_sub.undeclare()
+            leave_check.stop.set()
             alive_sub.undeclare()
         self._write_summary()
         return 0

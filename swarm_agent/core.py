@@ -284,6 +284,10 @@ class AgentCore:
         if previous is None or previous.plan.waypoint != plan.waypoint:
             self._inbox_plans.append((plan.robot, plan.waypoint))
 
+    def on_peer_joined(self, robot: int) -> None:
+        """A peer is (back) in the mission: count it in barriers again."""
+        self._gone.discard(robot)
+
     def on_peer_left(self, robot: int) -> None:
         if robot == self.robot_id:
             return

@@ -44,6 +44,7 @@ from swarm_agent.protocol import (
     encode,
 )
 from swarm_agent.transport import (
+    LeaveCheck,
     fast_publisher,
     liveliness_handler,
     open_session,
@@ -185,6 +186,8 @@ class AgentNode:
             return
         if robot not in self._peers:
             self._peers.add(robot)
+            with self._arrived:
+                self.core.on_peer_joined(robot)
             log.info("peer %d joined (%d peers)", robot, len(self._peers))
 
     def _on_leave(self, key: str) -> None:
@@ -479,8 +482,11 @@ class AgentNode:
                 for key, handler in subscriptions
             ]
             liveliness = session.liveliness()
+            leave_check = LeaveCheck(session, self._on_join)
             peers = liveliness.declare_subscriber(
-                keys.alive("*"), liveliness_handler(self._on_join, self._on_leave), history=True
+                keys.alive("*"),
+                liveliness_handler(self._on_join, self._on_leave, after_leave=leave_check),
+                history=True,
             )
             token = liveliness.declare_token(keys.alive(self.robot_id))
             log.info(
@@ -495,6 +501,7 @@ class AgentNode:
             control.start()
             self._wait(simulated)
             self.stop.set()
+            leave_check.stop.set()
             # Nothing may answer a tick after the stop: first silence the inputs.
             for subscriber in subscribers:
                 subscriber.undeclare()

@@ -12,6 +12,7 @@ import argparse
 import json
 import logging
 import os
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -150,21 +151,67 @@ def payload_handler(
 
 
 def liveliness_handler(
-    on_join: Callable[[str], None], on_leave: Callable[[str], None]
+    on_join: Callable[[str], None],
+    on_leave: Callable[[str], None],
+    *,
+    after_leave: Callable[[str], None] | None = None,
 ) -> zenoh.handlers.Callback[zenoh.Sample]:
-    """Adapt join/leave handlers to a liveliness subscriber callback."""
+    """Adapt join/leave handlers to a liveliness subscriber callback; ``after_leave`` (e.g.
+    ``LeaveCheck``) runs after ``on_leave``."""
 
     def callback(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         try:
             if sample.kind == zenoh.SampleKind.DELETE:
                 on_leave(key)
+                if after_leave is not None:
+                    after_leave(key)
             else:
                 on_join(key)
         except Exception:
             log.exception("liveliness handler for %s failed", key)
 
     return zenoh.handlers.Callback(callback, indirect=False)
+
+
+class LeaveCheck:
+    """Asks again whether a token that was reported gone is really gone.
+
+    When many peers start at once, Zenoh replaces duplicate links between them and can
+    report a token as deleted while its owner lives on, without a new put when the route
+    comes back: peers then count one agent fewer for good (seen with 16 agents on 2 cores).
+    The leave is acted on at once (the robot stops: safety first); ``delay_s`` later this
+    queries the token, on a thread of its own, and calls ``on_join`` if it still answers.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        on_join: Callable[[str], None],
+        *,
+        delay_s: float = 0.5,
+        timeout_s: float = 1.0,
+    ) -> None:
+        self.session = session
+        self.on_join = on_join
+        self.delay_s = delay_s
+        self.timeout_s = timeout_s
+        self.stop = threading.Event()
+
+    def __call__(self, key: str) -> None:
+        threading.Thread(target=self._check, args=(key,), daemon=True).start()
+
+    def _check(self, key: str) -> None:
+        if self.stop.wait(self.delay_s):
+            return
+        try:
+            replies = self.session.liveliness().get(key, timeout=self.timeout_s)
+            alive = any(getattr(reply, "ok", None) is not None for reply in replies)
+        except Exception:  # a closing session: nothing left to check
+            return
+        if alive and not self.stop.is_set():
+            log.info("%s is still alive after a reported leave", key)
+            self.on_join(key)
 
 
 def fast_publisher(session: zenoh.Session, key: str) -> Any:

@@ -39,7 +39,7 @@ class RunSpec:
     time_limit_s: float
     clock: str | None = None
     namespace: str | None = None
-    lease_ms: int = 2000
+    lease_ms: int | None = None
     case_in_file: bool = True
     extra_agent_args: tuple[str, ...] = ()
 
@@ -49,6 +49,19 @@ class RunOutcome:
     spec: RunSpec
     result: dict[str, Any]
     summary: dict[str, Any] = field(default_factory=dict)
+
+
+def lease_ms(spec: RunSpec) -> int:
+    """The Zenoh lease: ``spec.lease_ms``, else 2 s, plus 0.25 s per robot beyond 8.
+
+    Short, so that a dead agent is noticed fast; longer for big teams, because every
+    process of a run starts on this host at once, and on 2 cores 17 Python processes
+    importing numpy can starve a session's keep-alives past 2 s: peers then see an agent
+    leave and come back during start-up.
+    """
+    if spec.lease_ms is not None:
+        return spec.lease_ms
+    return 2000 + 250 * max(0, spec.robots - 8)
 
 
 def _wall_limit(spec: RunSpec) -> float:
@@ -63,7 +76,7 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     namespace = spec.namespace or unique_namespace("m", spec.case, str(spec.run))
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    zenoh_common = ["--namespace", namespace, "--no-multicast", "--lease-ms", str(spec.lease_ms)]
+    zenoh_common = ["--namespace", namespace, "--no-multicast", "--lease-ms", str(lease_ms(spec))]
     sim_cmd = [
         *console_script("swarm-sim"),
         "--config", str(spec.config),
