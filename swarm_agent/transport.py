@@ -9,6 +9,7 @@ this module.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import logging
 import os
@@ -124,6 +125,25 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
         raise ConfigError("zenoh", f"cannot open a session: {error}") from None
 
 
+_thread_state = threading.local()
+
+
+def _pin_thread_state() -> None:
+    """Keep the Python thread state of the calling (Zenoh) thread alive between callbacks.
+
+    Zenoh's threads are not Python threads: for every callback pyo3 calls
+    ``PyGILState_Ensure``, which creates a fresh thread state, and ``PyGILState_Release``,
+    which destroys it again. On CPython 3.11 each new thread state maps (and then unmaps)
+    its frame stack, so every message cost an ``mmap``, a page fault and an ``munmap``
+    with a TLB shoot-down across cores. One extra ``PyGILState_Ensure``, never released,
+    keeps the thread state for the thread's lifetime, as the C-API documentation advises
+    for foreign threads that call into Python often.
+    """
+    if not getattr(_thread_state, "pinned", False):
+        ctypes.pythonapi.PyGILState_Ensure()
+        _thread_state.pinned = True
+
+
 def payload_handler(
     handle: Callable[[str, bytes], None], *, on_error: Callable[[BaseException], None] | None = None
 ) -> zenoh.handlers.Callback[zenoh.Sample]:
@@ -139,6 +159,7 @@ def payload_handler(
     """
 
     def callback(sample: zenoh.Sample) -> None:
+        _pin_thread_state()
         key = str(sample.key_expr)
         try:
             handle(key, sample.payload.to_bytes())
@@ -160,6 +181,7 @@ def liveliness_handler(
     ``LeaveCheck``) runs after ``on_leave``."""
 
     def callback(sample: zenoh.Sample) -> None:
+        _pin_thread_state()
         key = str(sample.key_expr)
         try:
             if sample.kind == zenoh.SampleKind.DELETE:
