@@ -22,6 +22,9 @@ from typing import Any
 import zenoh
 
 from sim.harness.ports import free_tcp_port, unique_namespace
+from swarm_agent.algorithms import registry
+from swarm_agent.algorithms.base import AlgorithmContext
+from swarm_agent.config import Arena
 from swarm_agent.transport import use_small_runtime
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -335,3 +338,18 @@ def observer_config(port: int) -> zenoh.Config:
     conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     return conf
+
+
+def algorithm_context(robot_id: int = 0, seed: int = 7, robots: int = 4) -> AlgorithmContext:
+    """The context an agent gives its algorithm on the paper's arena (margin 0.05 m, V*T =
+    0.48 m, success radius 0.2 m), for tests that build algorithms by hand."""
+    return AlgorithmContext(
+        robot_id=robot_id,
+        robots=robots,
+        arena=Arena(),
+        margin_m=0.05,
+        nominal_speed_mps=0.12,
+        decision_horizon_s=4.0,
+        rng=registry.context_seed(seed, robot_id),
+        success_radius_m=0.2,
+    )

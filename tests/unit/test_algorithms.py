@@ -9,6 +9,7 @@ from importlib.metadata import EntryPoint
 import msgspec
 import numpy as np
 import pytest
+from helpers import algorithm_context
 
 from swarm_agent.algorithms import registry
 from swarm_agent.algorithms.base import (
@@ -27,18 +28,6 @@ from swarm_agent.protocol import ObsBatch
 ARENA = Arena()
 MARGIN = 0.05
 SOURCE = (0.85, 0.85)
-
-
-def _context(robot_id: int = 0, seed: int = 7, robots: int = 4) -> AlgorithmContext:
-    return AlgorithmContext(
-        robot_id=robot_id,
-        robots=robots,
-        arena=ARENA,
-        margin_m=MARGIN,
-        nominal_speed_mps=0.12,
-        decision_horizon_s=4.0,
-        rng=registry.context_seed(seed, robot_id),
-    )
 
 
 def _field(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -63,7 +52,7 @@ def _inside(point: tuple[float, float]) -> bool:
 
 
 def test_context_max_step_is_speed_times_horizon() -> None:
-    assert _context().max_step_m == pytest.approx(0.48)
+    assert algorithm_context().max_step_m == pytest.approx(0.48)
 
 
 def test_context_rejects_a_margin_that_leaves_no_arena() -> None:
@@ -102,7 +91,7 @@ def test_samples_from_obs_and_concatenate() -> None:
 
 
 def test_plans_are_tracked_and_forgotten() -> None:
-    algorithm = RandomWalk(_context(robot_id=0))
+    algorithm = RandomWalk(algorithm_context(robot_id=0))
     algorithm.tell_plan(1, (0.2, 0.3))
     algorithm.tell_plan(2, (0.5, 0.5))
     algorithm.tell_plan(0, (0.9, 0.9))  # our own plan is not a peer's
@@ -114,14 +103,14 @@ def test_plans_are_tracked_and_forgotten() -> None:
 
 
 def test_clip_keeps_points_inside_the_arena_minus_margin() -> None:
-    algorithm = RandomWalk(_context())
+    algorithm = RandomWalk(algorithm_context())
     assert algorithm.clip(5.0, -5.0) == (1.0 - MARGIN, -1.0 + MARGIN)
     assert algorithm.clip(0.2, 0.3) == (0.2, 0.3)
 
 
 def test_wrong_params_type_is_refused() -> None:
     with pytest.raises(TypeError):
-        ParticleSwarm(_context(), NoParams())
+        ParticleSwarm(algorithm_context(), NoParams())
 
 
 def test_a_plugin_needs_tell_and_ask() -> None:
@@ -129,14 +118,14 @@ def test_a_plugin_needs_tell_and_ask() -> None:
         name = "incomplete"
 
     with pytest.raises(TypeError):
-        Incomplete(_context())  # type: ignore[abstract]
+        Incomplete(algorithm_context())  # type: ignore[abstract]
 
 
 # -- random walk -----------------------------------------------------------------------
 
 
 def _walk(robot_id: int, seed: int, n: int = 20) -> list[tuple[float, float]]:
-    algorithm = registry.create("random-walk", _context(robot_id, seed), {})
+    algorithm = registry.create("random-walk", algorithm_context(robot_id, seed), {})
     return [algorithm.ask((0.0, 0.0), float(k)).waypoint for k in range(n)]
 
 
@@ -155,8 +144,8 @@ def test_random_walk_stays_in_the_arena_and_covers_it() -> None:
 
 def test_random_walk_ignores_data() -> None:
     assert RandomWalk.uses_peer_data is False
-    a = RandomWalk(_context(seed=3))
-    b = RandomWalk(_context(seed=3))
+    a = RandomWalk(algorithm_context(seed=3))
+    b = RandomWalk(algorithm_context(seed=3))
     a.tell(0, _path((0.0, 0.0), (0.5, 0.5)))
     a.tell(1, _path((0.5, 0.0), (0.5, 0.5)))
     assert a.ask((0.0, 0.0), 0.0) == b.ask((0.0, 0.0), 0.0)
@@ -166,7 +155,7 @@ def test_random_walk_ignores_data() -> None:
 
 
 def test_pso_without_samples_keeps_its_initial_velocity() -> None:
-    context = _context(seed=1)
+    context = algorithm_context(seed=1)
     pso = ParticleSwarm(context, PsoParams(inertia=1.0))
     speed = math.hypot(*pso.velocity)
     assert speed == pytest.approx(0.5 * context.max_step_m)
@@ -178,7 +167,7 @@ def test_pso_without_samples_keeps_its_initial_velocity() -> None:
 
 
 def test_pso_moves_towards_a_better_global_best() -> None:
-    pso = ParticleSwarm(_context(robot_id=0, seed=2), PsoParams(inertia=0.0))
+    pso = ParticleSwarm(algorithm_context(robot_id=0, seed=2), PsoParams(inertia=0.0))
     here = (-0.5, -0.5)
     pso.tell(0, Samples(t=[0.0], x=[here[0]], y=[here[1]], spl=[40.0]))  # type: ignore[arg-type]
     pso.tell(1, _path((0.3, 0.3), (0.6, 0.6)))  # a peer found louder places
@@ -195,7 +184,7 @@ def test_pso_moves_towards_a_better_global_best() -> None:
 
 
 def test_pso_bests_come_from_samples_along_trajectories() -> None:
-    pso = ParticleSwarm(_context(robot_id=0))
+    pso = ParticleSwarm(algorithm_context(robot_id=0))
     # Own path passes closest to the source in its middle, not at either end (waypoint).
     own = _path((0.2, 0.9), (0.9, 0.2))
     pso.tell(0, own)
@@ -214,7 +203,7 @@ def test_pso_bests_come_from_samples_along_trajectories() -> None:
 
 def test_pso_respects_max_step_and_arena() -> None:
     rng = np.random.default_rng(4)
-    context = _context(seed=9)
+    context = algorithm_context(seed=9)
     pso = ParticleSwarm(context, PsoParams(inertia=1.0, local=2.0, social=2.0))
     for k in range(300):
         hx, hy, fx, fy = (float(v) for v in rng.uniform(-1, 1, 4))
@@ -229,7 +218,8 @@ def test_pso_finds_a_clean_source() -> None:
     """Four particles sharing samples along their paths converge near the source."""
     robots = 4
     algorithms = [
-        registry.create("pso", _context(i, seed=5, robots=robots), {}) for i in range(robots)
+        registry.create("pso", algorithm_context(i, seed=5, robots=robots), {})
+        for i in range(robots)
     ]
     positions = [(0.1 * i - 0.15, 0.0) for i in range(robots)]
     closest = math.inf
@@ -245,7 +235,7 @@ def test_pso_finds_a_clean_source() -> None:
 
 
 def test_pso_ignores_empty_batches() -> None:
-    pso = ParticleSwarm(_context())
+    pso = ParticleSwarm(algorithm_context())
     pso.tell(0, Samples.empty())
     assert pso.p_best is None
     assert pso.g_best is None
@@ -263,17 +253,17 @@ def test_registry_lists_the_built_ins_through_entry_points() -> None:
 
 
 def test_registry_creates_with_validated_params() -> None:
-    pso = registry.create("pso", _context(), {"social": 2, "inertia": 0.4})
+    pso = registry.create("pso", algorithm_context(), {"social": 2, "inertia": 0.4})
     assert isinstance(pso, ParticleSwarm)
     assert pso.settings == PsoParams(inertia=0.4, social=2.0)
-    assert isinstance(registry.create("random-walk", _context(), {}), RandomWalk)
-    assert isinstance(registry.create("random-walk", _context(), None), RandomWalk)
+    assert isinstance(registry.create("random-walk", algorithm_context(), {}), RandomWalk)
+    assert isinstance(registry.create("random-walk", algorithm_context(), None), RandomWalk)
     assert isinstance(pso.ask((0.0, 0.0), 0.0), Proposal)
 
 
 def test_registry_rejects_unknown_names() -> None:
     with pytest.raises(UnknownAlgorithmError) as caught:
-        registry.create("simulated-annealing", _context(), {})
+        registry.create("simulated-annealing", algorithm_context(), {})
     assert "simulated-annealing" in str(caught.value)
     assert "pso" in str(caught.value)
     assert "random-walk" in str(caught.value)
@@ -303,7 +293,7 @@ def test_registry_rejects_bad_params_naming_the_field(
     name: str, params: dict[str, object], field: str
 ) -> None:
     with pytest.raises(ConfigError) as caught:
-        registry.create(name, _context(), params)
+        registry.create(name, algorithm_context(), params)
     assert caught.value.field == field
     assert str(caught.value).startswith(field + ": ")
     assert "\n" not in str(caught.value)
@@ -332,22 +322,22 @@ def test_a_broken_plugin_is_logged_and_named_when_requested(
     assert "broken" in caplog.text
     assert "not-one" in caplog.text
     with pytest.raises(ConfigError) as caught:
-        registry.create("broken", _context(), {})
+        registry.create("broken", algorithm_context(), {})
     assert not isinstance(caught.value, UnknownAlgorithmError)
     assert "broken" in str(caught.value)
     assert "no_such_module_for_swarm_tests" in str(caught.value)
     with pytest.raises(ConfigError, match="not-one"):
-        registry.create("not-one", _context(), {})
+        registry.create("not-one", algorithm_context(), {})
 
 
 def test_a_third_party_plugin_is_found(monkeypatch: pytest.MonkeyPatch) -> None:
     point = EntryPoint("toy", f"{__name__}:Toy", registry.ENTRY_POINT_GROUP)
     _with_extra_entry_points(monkeypatch, point)
-    toy = registry.create("toy", _context(), {"target": [0.5, -0.5]})
+    toy = registry.create("toy", algorithm_context(), {"target": [0.5, -0.5]})
     assert isinstance(toy, Toy)
     assert toy.ask((0.0, 0.0), 0.0).waypoint == (0.5, -0.5)
     with pytest.raises(ConfigError) as caught:
-        registry.create("toy", _context(), {"target": [0.5]})
+        registry.create("toy", algorithm_context(), {"target": [0.5]})
     assert caught.value.field == "algorithms.toy.target"
 
 

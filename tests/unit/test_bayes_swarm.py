@@ -8,12 +8,13 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from helpers import algorithm_context
 from threadpoolctl import threadpool_limits
 
 from sim.bench.data import DecisionData, generate, paper_mission
 from sim.source import point_source_spl
 from swarm_agent.algorithms import acquisition, registry
-from swarm_agent.algorithms.base import AlgorithmContext, Point, Proposal, Samples, SearchAlgorithm
+from swarm_agent.algorithms.base import Point, Proposal, Samples, SearchAlgorithm
 from swarm_agent.algorithms.bayes_swarm import BayesSwarm, BayesSwarmParams, _Frame
 from swarm_agent.algorithms.coverage import CoverageGrid
 from swarm_agent.config import Arena
@@ -34,21 +35,8 @@ def _one_blas_thread() -> Iterator[None]:
         yield
 
 
-def _context(robot_id: int = 0, seed: int = 7, robots: int = 4) -> AlgorithmContext:
-    return AlgorithmContext(
-        robot_id=robot_id,
-        robots=robots,
-        arena=ARENA,
-        margin_m=MARGIN,
-        nominal_speed_mps=0.12,
-        decision_horizon_s=4.0,
-        rng=registry.context_seed(seed, robot_id),
-        success_radius_m=0.2,
-    )
-
-
 def _planner(name: str, robot_id: int = 0, seed: int = 7) -> BayesSwarm:
-    algorithm = registry.create(name, _context(robot_id, seed))
+    algorithm = registry.create(name, algorithm_context(robot_id, seed))
     assert isinstance(algorithm, BayesSwarm)
     return algorithm
 
@@ -713,6 +701,8 @@ def test_only_the_naive_planner_refits_at_every_decision(name: str, fits_after_t
 
 
 def test_registry_accepts_valid_params() -> None:
-    algorithm = registry.create("bs-p", _context(), {"rays": 36, "alpha_start": 0.2, "beta": 2})
+    algorithm = registry.create(
+        "bs-p", algorithm_context(), {"rays": 36, "alpha_start": 0.2, "beta": 2}
+    )
     assert isinstance(algorithm, BayesSwarm)
     assert algorithm.settings == BayesSwarmParams(rays=36, alpha_start=0.2, beta=2.0)
