@@ -428,9 +428,7 @@ class AgentCore:
             ny=size,
             mean_db=[float(v) for v in found.mean_db.ravel()],
             std_db=[float(v) for v in found.std_db.ravel()],
-            expected_source=_finite_point(found.expected_source)
-            if found.expected_source is not None
-            else None,
+            expected_source=_finite_point(found.expected_source),
             samples=int(found.samples),
             algorithm=self.algorithm.name,
         )

@@ -29,6 +29,7 @@ Two choices beyond the papers, both documented in ``docs/algorithms.md``:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Annotated, ClassVar
 
@@ -45,7 +46,7 @@ from swarm_agent.algorithms.base import (
     Samples,
     SearchAlgorithm,
 )
-from swarm_agent.algorithms.coverage import CoverageGrid
+from swarm_agent.algorithms.coverage import CoverageGrid, inside_arena
 from swarm_agent.gp import Belief, FieldBelief
 from swarm_agent.gp.naive import RefitEveryDecisionBelief
 
@@ -76,14 +77,17 @@ class BayesSwarmParams(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     explore_epsilon_m: NonNegative = 0.1
 
 
+def _no_penalty(points: FloatArray) -> FloatArray:
+    return np.zeros(points.shape[:-1])
+
+
 @dataclass(frozen=True)
 class _Frame:
     """What one decision scores candidates against."""
 
     here: Point
     expected: Point
-    peers: FloatArray
-    grid_mean: FloatArray
+    log_gamma: Callable[[FloatArray], FloatArray]
     alpha: float
     prior_std: float
     reach: float
@@ -189,20 +193,27 @@ class BayesSwarm(SearchAlgorithm):
         return float(x), float(y)
 
     def log_penalty(
-        self, points: FloatArray, peers: FloatArray, grid_mean: FloatArray
-    ) -> FloatArray:
-        """log Gamma: the local penalty of Gonzalez et al. around each peer's planned point."""
+        self, peers: FloatArray, grid_mean: FloatArray
+    ) -> Callable[[FloatArray], FloatArray]:
+        """log Gamma as a function of candidate points: the local penalty of Gonzalez et al.
+        around each peer's planned point. Its inputs (the belief at the peers' points, L and
+        M) are taken once per decision, not once per batch of candidates."""
         if len(peers) == 0:
-            return np.zeros(points.shape[:-1])
+            return _no_penalty
         peer_mean, peer_std = self.belief.mean_and_std(peers)
-        return acquisition.local_penalty(
-            points,
-            peers,
-            peer_mean=peer_mean,
-            peer_std=peer_std,
-            lipschitz=self._lipschitz(grid_mean),
-            best=float(np.max(grid_mean)),
-        )
+        lipschitz, best = self._lipschitz(grid_mean), float(np.max(grid_mean))
+
+        def log_gamma(points: FloatArray) -> FloatArray:
+            return acquisition.local_penalty(
+                points,
+                peers,
+                peer_mean=peer_mean,
+                peer_std=peer_std,
+                lipschitz=lipschitz,
+                best=best,
+            )
+
+        return log_gamma
 
     def _lipschitz(self, grid_mean: FloatArray) -> float:
         """The largest slope of the posterior mean on the grid (dB per metre)."""
@@ -221,8 +232,7 @@ class BayesSwarm(SearchAlgorithm):
         frame = _Frame(
             here=here,
             expected=expected,
-            peers=self._peer_points(),
-            grid_mean=grid_mean,
+            log_gamma=self.log_penalty(self._peer_points(), grid_mean),
             alpha=self.alpha(t),
             prior_std=max(self.belief.prior_std_db, 1e-9),
             reach=self.context.max_step_m,
@@ -278,8 +288,9 @@ class BayesSwarm(SearchAlgorithm):
     def _score(self, frame: _Frame, points: FloatArray, sigma: FloatArray) -> FloatArray:
         omega = acquisition.omega(points, frame.expected, frame.here, frame.reach)
         sigma_norm = sigma / (frame.prior_std * frame.reach)
-        log_gamma = self.log_penalty(points, frame.peers, frame.grid_mean)
-        return acquisition.log_score(frame.alpha, self.settings.beta, omega, sigma_norm, log_gamma)
+        return acquisition.log_score(
+            frame.alpha, self.settings.beta, omega, sigma_norm, frame.log_gamma(points)
+        )
 
     def _path_sigma(self, here: Point, targets: FloatArray) -> FloatArray:
         def std(points: FloatArray) -> FloatArray:
@@ -288,14 +299,7 @@ class BayesSwarm(SearchAlgorithm):
         return acquisition.path_sigma(here, targets, std, self.settings.path_points)
 
     def _feasible(self, points: FloatArray) -> np.ndarray:
-        a, margin = self.context.arena, self.context.margin_m
-        x, y = points[:, 0], points[:, 1]
-        return (
-            (x >= a.x_min + margin)
-            & (x <= a.x_max - margin)
-            & (y >= a.y_min + margin)
-            & (y <= a.y_max - margin)
-        )
+        return inside_arena(points, self.context.arena, self.context.margin_m)
 
     @staticmethod
     def _towards(here: Point, target: Point, reach: float) -> FloatArray:
@@ -332,9 +336,10 @@ class BayesSwarmP(BayesSwarm):
     explore_trigger: ClassVar[bool] = True
 
     def log_penalty(
-        self, points: FloatArray, peers: FloatArray, grid_mean: FloatArray
-    ) -> FloatArray:
-        return acquisition.bsp_penalty(points, peers, self.context.arena.diagonal)
+        self, peers: FloatArray, grid_mean: FloatArray
+    ) -> Callable[[FloatArray], FloatArray]:
+        diagonal = self.context.arena.diagonal
+        return lambda points: acquisition.bsp_penalty(points, peers, diagonal)
 
 
 class NaiveGpBsP(BayesSwarmP):

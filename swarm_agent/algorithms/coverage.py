@@ -20,6 +20,14 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 
+def inside_arena(points: FloatArray, arena: Arena, margin: float) -> BoolArray:
+    """Which of ``points`` (n, 2) lie in the arena minus ``margin``. A nanometre of slack
+    keeps grid coordinates (which carry rounding) alike at both borders."""
+    x, y, tol = points[:, 0], points[:, 1], 1e-9
+    inside = (x >= arena.x_min + margin - tol) & (x <= arena.x_max - margin + tol)
+    return inside & (y >= arena.y_min + margin - tol) & (y <= arena.y_max - margin + tol)
+
+
 class CoverageGrid:
     """A square grid over the arena; a grid point is ``visited`` once a sample lies within
     ``radius`` of it."""
@@ -63,8 +71,4 @@ class CoverageGrid:
 
     def open_mask(self, margin: float) -> BoolArray:
         """Flat mask of the grid points not visited and inside the arena minus ``margin``."""
-        gx, gy = self.points[:, 0], self.points[:, 1]
-        a, tol = self.arena, 1e-9  # grid coordinates carry rounding; keep both borders alike
-        inside = (gx >= a.x_min + margin - tol) & (gx <= a.x_max - margin + tol)
-        inside &= (gy >= a.y_min + margin - tol) & (gy <= a.y_max - margin + tol)
-        return inside & ~self.visited.ravel()
+        return inside_arena(self.points, self.arena, margin) & ~self.visited.ravel()
