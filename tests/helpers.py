@@ -353,3 +353,66 @@ def algorithm_context(robot_id: int = 0, seed: int = 7, robots: int = 4) -> Algo
         rng=registry.context_seed(seed, robot_id),
         success_radius_m=0.2,
     )
+
+
+@dataclass
+class Mission:
+    """One started mission: its processes and where they write."""
+
+    procs: Processes
+    sim: Proc
+    agents: list[Proc]
+    summary_path: Path
+    stats_paths: list[Path]
+    namespace: str
+    port: int
+
+    def summary(self) -> dict[str, Any]:
+        return read_json(self.summary_path)
+
+    def stats(self) -> list[dict[str, Any]]:
+        return [read_json(path) for path in self.stats_paths]
+
+    def wait(self, timeout: float = 120.0) -> dict[str, int | None]:
+        codes = self.procs.wait_all(timeout)
+        assert all(code is not None for code in codes.values()), (
+            f"processes still running after {timeout} s: {codes}\n{self.procs.describe()}"
+        )
+        return codes
+
+
+def start_mission(
+    procs: Processes,
+    tmp_path: Path,
+    config: Path,
+    *,
+    namespace: str,
+    port: int,
+    robots: int = 4,
+    sim_extra: tuple[str, ...] = (),
+    agent_extra: tuple[str, ...] = (),
+    algorithm: str = "random-walk",
+) -> Mission:
+    """Spawn one ``swarm-sim`` and ``robots`` agents of one mission (not waited for)."""
+    summary = tmp_path / "sim.json"
+    sim = procs.spawn(
+        "swarm-sim",
+        sim_command(config, port=port, namespace=namespace, summary=summary, extra=sim_extra),
+    )
+    stats = [tmp_path / f"agent-{robot}.json" for robot in range(robots)]
+    agents = [
+        procs.spawn(
+            f"swarm-agent {robot}",
+            agent_command(
+                robot,
+                config,
+                port=port,
+                namespace=namespace,
+                stats=stats[robot],
+                algorithm=algorithm,
+                extra=agent_extra,
+            ),
+        )
+        for robot in range(robots)
+    ]
+    return Mission(procs, sim, agents, summary, stats, namespace, port)

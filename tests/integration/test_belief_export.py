@@ -9,10 +9,8 @@ import msgspec
 import zenoh
 from helpers import (
     Processes,
-    agent_command,
     observer_config,
-    read_json,
-    sim_command,
+    start_mission,
     wait_for,
     wait_for_text,
     write_mission,
@@ -42,30 +40,19 @@ def test_bs_p_agents_publish_their_belief_while_they_find_the_source(
         with lock:
             received.append((str(sample.key_expr), bytes(sample.payload.to_bytes())))
 
-    summary_path = tmp_path / "sim.json"
     with Processes(tmp_path / "logs") as procs:
-        sim = procs.spawn(
-            "swarm-sim", sim_command(config, port=port, namespace=namespace, summary=summary_path)
+        mission = start_mission(
+            procs, tmp_path, config, namespace=namespace, port=port, algorithm="bs-p"
         )
-        assert wait_for_text(sim.log_path, "waiting for agents", 30.0), procs.describe()
+        assert wait_for_text(mission.sim.log_path, "waiting for agents", 30.0), procs.describe()
         with zenoh.open(observer_config(port)) as session:
             subscriber = session.declare_subscriber(f"{keys.prefix}/robot/*/belief", on_sample)
-            for robot in range(ROBOTS):
-                command = agent_command(
-                    robot,
-                    config,
-                    port=port,
-                    namespace=namespace,
-                    stats=tmp_path / f"agent-{robot}.json",
-                    algorithm="bs-p",
-                )
-                procs.spawn(f"swarm-agent {robot}", command)
-            wait_for(lambda: sim.returncode is not None, 120.0)
+            wait_for(lambda: mission.sim.returncode is not None, 120.0)
             subscriber.undeclare()
-        codes = procs.wait_all(30.0)
+        codes = mission.wait(30.0)
 
     assert all(code == 0 for code in codes.values()), codes
-    summary = read_json(summary_path)
+    summary = mission.summary()
     assert summary["phase"] == "found", summary.get("reason")
     beliefs = [(key, msgspec.msgpack.decode(payload, type=Belief)) for key, payload in received]
     senders = {belief.robot for _, belief in beliefs}

@@ -13,21 +13,19 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
 import zenoh
 from helpers import (
-    Proc,
+    Mission,
     Processes,
-    agent_command,
     agents_by_id,
     observer_config,
     processes_with,
     read_json,
-    sim_command,
+    start_mission,
     wait_for,
     wait_for_text,
     write_mission,
@@ -38,61 +36,6 @@ from swarm_agent.protocol import Keys
 ROBOTS = 4
 MISSION_TIMEOUT_S = 120.0
 FINAL = ("found", "timeout")
-
-
-@dataclass
-class Mission:
-    """One started mission: its processes and where they write."""
-
-    procs: Processes
-    sim: Proc
-    agents: list[Proc]
-    summary_path: Path
-    stats_paths: list[Path]
-    namespace: str
-    port: int
-
-    def summary(self) -> dict[str, Any]:
-        return read_json(self.summary_path)
-
-    def stats(self) -> list[dict[str, Any]]:
-        return [read_json(path) for path in self.stats_paths]
-
-    def wait(self, timeout: float = MISSION_TIMEOUT_S) -> dict[str, int | None]:
-        codes = self.procs.wait_all(timeout)
-        assert all(code is not None for code in codes.values()), (
-            f"processes still running after {timeout} s: {codes}\n{self.procs.describe()}"
-        )
-        return codes
-
-
-def start_mission(
-    procs: Processes,
-    tmp_path: Path,
-    config: Path,
-    *,
-    namespace: str,
-    port: int,
-    robots: int = ROBOTS,
-    sim_extra: tuple[str, ...] = (),
-    agent_extra: tuple[str, ...] = (),
-) -> Mission:
-    summary = tmp_path / "sim.json"
-    sim = procs.spawn(
-        "swarm-sim",
-        sim_command(config, port=port, namespace=namespace, summary=summary, extra=sim_extra),
-    )
-    stats = [tmp_path / f"agent-{robot}.json" for robot in range(robots)]
-    agents = [
-        procs.spawn(
-            f"swarm-agent {robot}",
-            agent_command(
-                robot, config, port=port, namespace=namespace, stats=stats[robot], extra=agent_extra
-            ),
-        )
-        for robot in range(robots)
-    ]
-    return Mission(procs, sim, agents, summary, stats, namespace, port)
 
 
 def _parent_of(pid: int) -> int:
