@@ -14,6 +14,7 @@ from swarm_agent import __version__
 from swarm_agent.config import Case, MissionFile, replace
 from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
 from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.faults import SIM_KEYS, add_net_fault_argument, link_faults_from
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
 
@@ -45,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--log-level", choices=LEVELS, default="info")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    add_net_fault_argument(parser, SIM_KEYS)
     add_zenoh_arguments(parser)
     return parser
 
@@ -70,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         keys = Keys(args.namespace or DEFAULT_NAMESPACE)
         conf = zenoh_config(args)
         world = World(mission, case, robots=robots, seed=seed)
+        link_faults = link_faults_from(args.net_fault, SIM_KEYS, seed=seed)
     except (SwarmSearchError, ValueError) as error:
         print(f"swarm-sim: error: {error}", file=sys.stderr)
         return 2
@@ -81,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         summary_path=args.summary,
         case_name=case.name,
         wait_for=tuple(args.wait_for),
+        link_faults=link_faults,
     )
 
     stop_on_signals(node.stop, log, "stopping every robot and ending the mission")

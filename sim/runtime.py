@@ -27,6 +27,7 @@ import zenoh
 
 from sim.world import World
 from swarm_agent.config import MissionFile
+from swarm_agent.faults import LinkFaults
 from swarm_agent.protocol import (
     Clock,
     Cmd,
@@ -68,8 +69,10 @@ class SimNode:
         summary_path: Path | None = None,
         case_name: str = "",
         wait_for: tuple[str, ...] = (),
+        link_faults: LinkFaults | None = None,
     ) -> None:
         self.world = world
+        self.link_faults = link_faults or LinkFaults(())
         self.wait_for = set(wait_for)
         self._ready: set[str] = set()
         self.mission = mission
@@ -132,6 +135,10 @@ class SimNode:
         robot = self.keys.robot_id_of(key)
         if robot in self._answers:
             with self._cv:
+                if self._stepping and robot not in self._alive:
+                    # A restarted agent answers the current tick, not the one needed
+                    # now: count it in again once it has (see _on_cmd).
+                    self._lagging.add(robot)
                 self._alive.add(robot)
                 self._cv.notify_all()
             log.info("agent %d is up", robot)
@@ -370,9 +377,12 @@ class SimNode:
             self._pubs["mission"] = session.declare_publisher(
                 keys.mission, congestion_control=zenoh.CongestionControl.BLOCK
             )
+            on_cmd = EdgeDecoder(Cmd, self.drops).handler(self._on_cmd)
             cmd_sub = session.declare_subscriber(
-                keys.cmd("*"), payload_handler(EdgeDecoder(Cmd, self.drops).handler(self._on_cmd))
+                keys.cmd("*"), payload_handler(self.link_faults.wrap("cmd", on_cmd))
             )
+            # Agents stop their robots and give up when this token goes (a dead simulator).
+            supervisor = session.liveliness().declare_token(keys.supervisor)
             leave_check = LeaveCheck(session, self._on_join)
             alive_sub = session.liveliness().declare_subscriber(
                 keys.alive("*"),
@@ -416,6 +426,8 @@ class SimNode:
             )
             cmd_sub.undeclare()
             ready_sub.undeclare()
+            supervisor.undeclare()
+            self.link_faults.close()
             leave_check.stop.set()
             alive_sub.undeclare()
         self._write_summary()

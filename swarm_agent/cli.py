@@ -16,6 +16,7 @@ from swarm_agent.config import MissionFile, load_mission
 from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
 from swarm_agent.core import AgentCore
 from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.faults import AGENT_KEYS, add_net_fault_argument, link_faults_from
 from swarm_agent.protocol import Keys
 from swarm_agent.runtime import AgentNode
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
@@ -52,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--list-algorithms", action="store_true", help="list installed algorithms")
     parser.add_argument("--log-level", choices=LEVELS, default="info")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    add_net_fault_argument(parser, AGENT_KEYS)
     add_zenoh_arguments(parser)
     return parser
 
@@ -103,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         keys = Keys(args.namespace or DEFAULT_NAMESPACE)
         conf = zenoh_config(args)
+        link_faults = link_faults_from(args.net_fault, AGENT_KEYS, seed=seed * 1000 + args.id)
     except (SwarmSearchError, ValueError) as error:
         print(f"swarm-agent: error: {error}", file=sys.stderr)
         return 2
@@ -112,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         simulated_clock=args.clock == "sim",
         exit_on_end=args.exit_on_end,
         stats_path=args.stats,
+        link_faults=link_faults,
     )
 
     stop_on_signals(node.stop, log, "stopping the robot and leaving")

@@ -17,6 +17,7 @@ import msgspec
 
 from swarm_agent.epuck import MAX_WHEEL_SPEED_MPS
 from swarm_agent.errors import ConfigError
+from swarm_agent.faults import FaultSyntaxError, parse_fault
 
 Positive = Annotated[float, msgspec.Meta(gt=0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0)]
@@ -187,6 +188,8 @@ class MissionSettings(_Section, frozen=True):
     algorithm: str = "pso"
     seed: Annotated[int, msgspec.Meta(ge=0)] = 0
     runs: Annotated[int, msgspec.Meta(ge=1)] = 1
+    # Faults every run of this file injects (``swarm-mission run --fault`` adds to them).
+    faults: list[str] = []
 
 
 class LabRobot(_Section, frozen=True):
@@ -355,7 +358,16 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
     except msgspec.ValidationError as error:
         raise explain(error, source=source) from None
     _check_source(mission.source, source)
+    _check_faults(mission.mission.faults, source)
     return mission
+
+
+def _check_faults(faults: list[str], source: str | None) -> None:
+    for index, text in enumerate(faults):
+        try:
+            parse_fault(text)
+        except FaultSyntaxError as error:
+            raise ConfigError(f"mission.faults[{index}]", str(error), source=source) from None
 
 
 def _check_source(settings: Source, source: str | None) -> None:

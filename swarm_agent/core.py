@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import AgentSettings, Arena
+from swarm_agent.history import ObsArchive, PlanHistory, SeqWindow
 from swarm_agent.navigation import Navigator, Neighbour
 from swarm_agent.protocol import (
     FINAL_PHASES,
@@ -33,6 +34,9 @@ from swarm_agent.protocol import (
 from swarm_agent.signal import SignalPipeline
 
 PEER_PLAN_TIMEOUT_S = 1.0
+# A peer whose plan is this old is treated as gone by the algorithm (its waypoint no
+# longer repels): a hung agent's lease may take longer to expire than that.
+PEER_FORGET_S = 1.0
 HOLD_AFTER_NULL_MOVE_S = 1.0
 MAX_WAIT_S = 10.0
 
@@ -62,6 +66,16 @@ class DecisionRequest:
     export_belief: bool = False
 
 
+@dataclass(frozen=True)
+class Gap:
+    """Messages of one sender that should have arrived: seqs [first, stop) on ``leaf``."""
+
+    robot: int
+    leaf: str  # "obs" or "plan"
+    first: int
+    stop: int
+
+
 @dataclass
 class _Peer:
     plan: Plan
@@ -83,6 +97,11 @@ class AgentStats:
     waypoint_timeouts: int = 0
     barrier_timeouts: int = 0
     queued_ticks: int = 0
+    gaps_filled: int = 0
+    gaps_requested: int = 0
+    restored_samples: int = 0
+    stale_peers_forgotten: int = 0
+    supervisor_stops: int = 0
 
 
 def _finite_point(point: object) -> tuple[float, float] | None:
@@ -144,6 +163,7 @@ class AgentCore:
         # Clock reading at mission time 0. A simulated clock starts at 0 with the mission;
         # the wall clock (the lab) learns it from the supervisor's first "running" state.
         self.mission_start = 0.0
+        self.abort_reason = ""
 
         self._waypoint_deadline = math.inf
         self._last_sample_t = -math.inf
@@ -160,7 +180,18 @@ class AgentCore:
         self._last_belief = -math.inf
         self._activity: AgentActivity = "waiting"
         self._peers: dict[int, _Peer] = {}
-        self._peer_seq: dict[int, int] = {}
+        self._windows: dict[int, SeqWindow] = {}
+        self._plan_seen: dict[int, int] = {}
+        self.archive = ObsArchive()
+        self.plan_history = PlanHistory()
+        self._gaps: list[Gap] = []
+        self._stale: set[int] = set()
+        # Whether the mission's supervisor (simulator or lab supervisor) is there; the
+        # runtime says when it is not. With ``mission_timeout_s`` (the lab), a mission
+        # state must also have been heard that recently for the robot to move.
+        self.supervisor_present = True
+        self.mission_timeout_s: float | None = None
+        self._mission_heard_at = -math.inf
         self._inbox_samples: list[tuple[int, Samples]] = []
         self._inbox_plans: list[tuple[int, tuple[float, float] | None]] = []
         self._inbox_forget: list[int] = []
@@ -185,7 +216,20 @@ class AgentCore:
             return
         if now is not None and state.phase == "running" and not self.running:
             self.mission_start = now - state.t
+        if now is not None:
+            self._mission_heard_at = now
         self.phase = state.phase
+
+    def on_supervisor(self, present: bool) -> None:
+        """The supervisor's presence: while it is gone, nobody judges the mission, so the
+        robot stands still (the runtime aborts if it does not come back)."""
+        self.supervisor_present = present
+
+    def abort(self, reason: str) -> None:
+        """End the mission locally (the supervisor is gone for good)."""
+        if not self.finished:
+            self.phase = "aborted"
+            self.abort_reason = reason
 
     def on_pose(self, pose: Pose, now: float) -> None:
         if self.pose is not None and pose.t <= self.pose.t:
@@ -210,7 +254,10 @@ class AgentCore:
 
     def on_peer_obs(self, batch: ObsBatch) -> None:
         """A peer's batch: used at once, or held for the next barrier (see ``release``)."""
-        if batch.robot == self.robot_id or not batch.t:
+        if not batch.t:
+            return
+        if batch.robot == self.robot_id:
+            self._restore_own(batch)
             return
         if self.barriers:
             self._held_obs.setdefault(batch.robot, {})[batch.seq] = batch
@@ -226,17 +273,35 @@ class AgentCore:
             self._accept_plan(plan, now)
 
     def missing_for(self, sent: Sequence[tuple[int, int, int]]) -> int:
-        """How many peer messages named by a barrier have not arrived yet."""
-        missing = 0
+        """How many peer messages named by a barrier have not arrived (at most)."""
+        return sum(gap.stop - gap.first for gap in self.missing_ranges(sent))
+
+    def missing_ranges(self, sent: Sequence[tuple[int, int, int]]) -> list[Gap]:
+        """The peer messages a barrier names that are neither applied nor held.
+
+        Of plans only the newest named one counts: it supersedes the ones before it, and
+        one sender's messages arrive in order, so when it is here the others came too.
+        """
+        gaps: list[Gap] = []
         for robot, obs_sent, plans_sent in sent:
             if robot == self.robot_id or robot in self._gone:
                 continue
-            next_obs = self._peer_seq.get(robot, -1) + 1
-            missing += _missing(self._held_obs.get(robot, {}), next_obs, obs_sent)
-            previous = self._peers.get(robot)
-            next_plan = previous.plan.seq + 1 if previous is not None else 1
-            missing += _missing(self._held_plans.get(robot, {}), next_plan, plans_sent + 1)
-        return missing
+            held_obs = self._held_obs.get(robot, {})
+            window = self._windows.get(robot)
+            ranges = window.missing(obs_sent) if window is not None else [(0, obs_sent)]
+            for first, stop in ranges:
+                if stop > first and _missing(held_obs, first, stop):
+                    gaps.append(Gap(robot, "obs", first, stop))
+            if plans_sent > self._plan_seen.get(
+                robot, 0
+            ) and plans_sent not in self._held_plans.get(robot, {}):
+                gaps.append(Gap(robot, "plan", plans_sent, plans_sent + 1))
+        return gaps
+
+    def take_gaps(self) -> list[Gap]:
+        """Gaps seen in peers' obs sequence numbers since the last call (to fetch)."""
+        gaps, self._gaps = self._gaps, []
+        return gaps
 
     def release(self, sent: Sequence[tuple[int, int, int]], now: float) -> None:
         """Apply exactly the peer messages a barrier names, by robot then sequence number.
@@ -272,21 +337,41 @@ class AgentCore:
         return self._plan_seq
 
     def _accept_obs(self, batch: ObsBatch) -> None:
-        last = self._peer_seq.get(batch.robot, -1)
-        if batch.seq <= last:
+        window = self._windows.setdefault(batch.robot, SeqWindow())
+        highest = window.highest
+        if not window.add(batch.seq):
             return
-        if batch.seq > last + 1:
+        if batch.seq > highest + 1:
             self.stats.obs_gaps += 1
-        self._peer_seq[batch.robot] = batch.seq
+            self._gaps.append(Gap(batch.robot, "obs", highest + 1, batch.seq))
+        elif batch.seq < highest:
+            self.stats.gaps_filled += 1
+        self.archive.add(batch)
         if self.algorithm.uses_peer_data:
             self._inbox_samples.append((batch.robot, Samples.from_obs(batch)))
             self.stats.peer_samples += len(batch.t)
 
+    def _restore_own(self, batch: ObsBatch) -> None:
+        """One of this robot's own batches from before a restart, from the swarm's history.
+
+        Its samples go to the algorithm as own data, and the sequence numbers carry on
+        after it: peers would take a reused number for a duplicate.
+        """
+        if not self.archive.add(batch):
+            return  # one of ours: sent by this very process
+        self._unsent_own.append(Samples.from_obs(batch))
+        self._obs_seq = max(self._obs_seq, batch.seq + 1)
+        self.stats.restored_samples += len(batch.t)
+
     def _accept_plan(self, plan: Plan, now: float) -> None:
         previous = self._peers.get(plan.robot)
-        if previous is not None and plan.seq <= previous.plan.seq:
+        if plan.seq <= self._plan_seen.get(plan.robot, 0):
             return
+        self._plan_seen[plan.robot] = plan.seq
         self._peers[plan.robot] = _Peer(plan, now)
+        if plan.robot in self._stale:
+            self._stale.discard(plan.robot)
+            previous = None  # the algorithm forgot it: tell its plan again
         if previous is None or previous.plan.waypoint != plan.waypoint:
             self._inbox_plans.append((plan.robot, plan.waypoint))
 
@@ -298,10 +383,27 @@ class AgentCore:
         if robot == self.robot_id:
             return
         self._peers.pop(robot, None)
+        # A restarted agent numbers its plans from 1 again; its obs carry on (restored).
+        self._plan_seen.pop(robot, None)
+        self._held_plans.pop(robot, None)
+        self._stale.discard(robot)
         self._gone.add(robot)
         self._inbox_forget.append(robot)
 
+    def _forget_stale_peers(self, now: float) -> None:
+        for robot, peer in self._peers.items():
+            if robot not in self._stale and now - peer.received_at > PEER_FORGET_S:
+                self._stale.add(robot)
+                self._inbox_forget.append(robot)
+                self.stats.stale_peers_forgotten += 1
+
     # -- control ---------------------------------------------------------------------
+
+    def _supervised(self, now: float) -> bool:
+        if not self.supervisor_present:
+            return False
+        timeout = self.mission_timeout_s
+        return timeout is None or now - self._mission_heard_at <= timeout
 
     def _pose_fresh(self, now: float) -> bool:
         return self.pose is not None and now - self.pose_received_at <= self.settings.pose_timeout_s
@@ -316,8 +418,13 @@ class AgentCore:
     def step(self, now: float, dt: float) -> StepOutput:
         """One control period: the wheel command and what to publish now."""
         v, omega, wants_decision = 0.0, 0.0, False
+        if self.running:
+            self._forget_stale_peers(now)
         if not self.running:
             activity: AgentActivity = "stopped" if self.finished else "waiting"
+        elif not self._supervised(now):
+            activity = "stopped"
+            self.stats.supervisor_stops += 1
         elif not self._pose_fresh(now):
             activity = "stopped"
             self.stats.stale_pose_stops += 1
@@ -355,6 +462,7 @@ class AgentCore:
         t, x, y, spl = self._batch
         batch = ObsBatch(robot=self.robot_id, seq=self._obs_seq, stamp=now, t=t, x=x, y=y, spl=spl)
         self._unsent_own.append(Samples.from_obs(batch))
+        self.archive.add(batch)
         self._batch = ([], [], [], [])
         self._obs_seq += 1
         self._last_flush = now
@@ -377,9 +485,11 @@ class AgentCore:
             activity=self._activity,
             algorithm=self.algorithm.name,
             expected_source=self.expected_source,
+            samples=self.archive.samples,
         )
         self._last_plan = now
         self._plan_seq += 1
+        self.plan_history.add(plan)
         return plan
 
     # -- deciding --------------------------------------------------------------------

@@ -150,6 +150,8 @@ class Plan(Message, frozen=True, kw_only=True):
     activity: AgentActivity
     algorithm: str
     expected_source: tuple[float, float] | None = None
+    # Observations this agent holds, its own and its peers' (a restarted agent catches up).
+    samples: int = 0
 
     def __post_init__(self) -> None:
         values = [self.t, self.x, self.y, self.yaw, *(self.waypoint or ())]
@@ -356,6 +358,17 @@ class Keys:
 
     def tracking(self, robot: int | str) -> str:
         return self.robot(robot, "tracking")
+
+    def history(self, robot: int | str, leaf: str) -> str:
+        """Queryable of what the swarm holds of ``robot``'s ``leaf`` (obs, plan); answered
+        by every agent for obs (peers keep each other's batches), by the owner for plans."""
+        return self.robot(robot, f"{leaf}/history")
+
+    @property
+    def supervisor(self) -> str:
+        """Liveliness token of whoever judges the mission (``swarm-sim``, ``swarm-supervisor``):
+        agents stop their robots when it goes."""
+        return f"{self.prefix}/supervisor"
 
     def ready(self, name: str) -> str:
         """Liveliness token of an observer that must not miss the start (``swarm-sim

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import queue
 import resource
 import threading
@@ -27,7 +28,9 @@ from typing import Any
 import zenoh
 
 from swarm_agent.clock import Clock, SimulatedClock, WallClock
-from swarm_agent.core import AgentCore, DecisionRequest, StepOutput
+from swarm_agent.core import AgentCore, DecisionRequest, Gap, StepOutput
+from swarm_agent.faults import LinkFaults
+from swarm_agent.history import parse_range, range_parameters
 from swarm_agent.protocol import (
     Clock as ClockMessage,
 )
@@ -57,6 +60,15 @@ STOP_REPEATS = 3
 BARRIER_TIMEOUT_S = 1.5  # below the simulator's tick_timeout_s default (2 s)
 MAX_TICK_JUMP = 10_000
 MAX_TIME_JUMP_S = 100.0
+# History: how long a starting agent waits for the swarm's observations, how long a
+# barrier waits before it asks for what is missing, and how often it asks again.
+RECOVERY_TIMEOUT_S = 1.0
+FETCH_AFTER_S = 0.02
+FETCH_AGAIN_S = 0.25
+# The supervisor's token gone this long (and not back on a second look): the mission
+# is over for this agent. Wall clock: no mission state this long stops the robot.
+SUPERVISOR_GRACE_S = 1.0
+MISSION_SILENCE_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -79,8 +91,10 @@ class AgentNode:
         simulated_clock: bool,
         exit_on_end: bool,
         stats_path: Path | None = None,
+        link_faults: LinkFaults | None = None,
     ) -> None:
         self.core = core
+        self.link_faults = link_faults or LinkFaults(())
         self.keys = keys
         self.robot_id = core.robot_id
         self.clock: Clock = SimulatedClock() if simulated_clock else WallClock()
@@ -105,6 +119,14 @@ class AgentNode:
         self._recent: deque[tuple[int, float, StepOutput]] = deque(maxlen=8)
         self._simulated = simulated_clock
         self._early: list[Pose | MicPacket] = []
+        if not simulated_clock:
+            core.mission_timeout_s = MISSION_SILENCE_S
+        self._session: Any = None
+        self._fetches: queue.SimpleQueue[list[Gap]] = queue.SimpleQueue()
+        self._fetched_at: dict[Gap, float] = {}
+        self._obs_decoder = EdgeDecoder(ObsBatch, self.drops)
+        self._plan_decoder = EdgeDecoder(Plan, self.drops)
+        self._supervisor_left_at: float | None = None
 
     # -- Zenoh callbacks ---------------------------------------------------------------
 
@@ -158,11 +180,149 @@ class AgentNode:
                 state.t,
                 f" ({state.reason})" if state.reason else "",
             )
+        self._check_end()
+
+    def _check_end(self) -> None:
         if self.core.finished and self._end_seen_at is None:
             self._end_seen_at = time.monotonic()
             self._send_stop()
             if self.exit_on_end:
                 self.stop.set()
+
+    def _on_supervisor_join(self, _key: str) -> None:
+        with self._lock:
+            self.core.on_supervisor(True)
+        if self._supervisor_left_at is not None:
+            log.info("the supervisor is back")
+        self._supervisor_left_at = None
+
+    def _on_supervisor_leave(self, _key: str) -> None:
+        # Safety first: nobody judges the mission now, so the robot stops at once.
+        with self._lock:
+            self.core.on_supervisor(False)
+        self._supervisor_left_at = time.monotonic()
+        self._send_stop()
+        log.warning("the supervisor left: the robot stops")
+
+    def _check_supervisor(self) -> None:
+        """Abort when the supervisor stayed away (a killed or hung simulator)."""
+        left = self._supervisor_left_at
+        if left is None or time.monotonic() - left < SUPERVISOR_GRACE_S or self.core.finished:
+            return
+        with self._lock:
+            self.core.abort("the supervisor left")
+        log.error("mission aborted: the supervisor left %.1f s ago", time.monotonic() - left)
+        self._check_end()
+
+    # -- history -------------------------------------------------------------------------
+
+    def _on_history_query(self, query: Any) -> None:
+        """Answer with every held batch (or own plan) of the robot and seq range asked."""
+        key = str(query.key_expr)
+        leaf = key.rsplit("/", 2)[-2] if key.endswith("/history") else ""
+        bounds = parse_range(query.parameters.get("from"), query.parameters.get("to"))
+        if leaf not in ("obs", "plan") or bounds is None:
+            self.drops.drop(key, f"history query {query.selector} not understood")
+            return
+        first, stop = bounds
+        robot = self.keys.robot_id_of(key)
+        with self._lock:
+            if leaf == "obs":
+                messages: list[Any] = list(self.core.archive.select(robot, first, stop))
+            elif robot in (None, self.robot_id):
+                messages = self.core.plan_history.select(first, stop)
+            else:
+                messages = []
+        for message in messages:
+            query.reply(self.keys.history(message.robot, leaf), encode(message))
+
+    def _on_history_obs(self, key: str, batch: ObsBatch) -> None:
+        if self.keys.robot_id_of(key) != batch.robot:
+            self.drops.drop(key, f"history obs claims robot {batch.robot}")
+            return
+        with self._arrived:
+            self.core.on_peer_obs(batch)
+            self._arrived.notify_all()
+
+    def _on_history_plan(self, key: str, plan: Plan) -> None:
+        if self.keys.robot_id_of(key) != plan.robot:
+            self.drops.drop(key, f"history plan claims robot {plan.robot}")
+            return
+        with self._arrived:
+            self.core.on_peer_plan(plan, self.clock.now())
+            self._arrived.notify_all()
+
+    def _on_reply(self, reply: Any) -> None:
+        sample = getattr(reply, "ok", None)
+        if sample is None:
+            return
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        try:
+            if key.endswith("/obs/history"):
+                batch = self._obs_decoder.decode(key, payload)
+                if batch is not None:
+                    self._on_history_obs(key, batch)
+            elif key.endswith("/plan/history"):
+                plan = self._plan_decoder.decode(key, payload)
+                if plan is not None:
+                    self._on_history_plan(key, plan)
+        except Exception:
+            log.exception("history reply on %s failed", key)
+
+    def _request(self, gaps: list[Gap]) -> None:
+        """Ask the swarm for missing messages (on the fetch thread, never waiting here)."""
+        now = time.monotonic()
+        due = [g for g in gaps if now - self._fetched_at.get(g, -math.inf) >= FETCH_AGAIN_S]
+        if due:
+            for gap in due:
+                self._fetched_at[gap] = now
+            self._fetches.put(due)
+
+    def _fetch_loop(self) -> None:
+        while not self.stop.is_set():
+            try:
+                gaps = self._fetches.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            for gap in gaps:
+                selector = (
+                    f"{self.keys.history(gap.robot, gap.leaf)}?"
+                    f"{range_parameters(gap.first, gap.stop)}"
+                )
+                try:
+                    self._session.get(
+                        selector,
+                        self._on_reply,
+                        consolidation=zenoh.ConsolidationMode.NONE,
+                        timeout=RECOVERY_TIMEOUT_S,
+                    )
+                except Exception:  # a closing session
+                    return
+                self.core.stats.gaps_requested += 1
+
+    def _recover(self, session: Any) -> None:
+        """Before joining, take in everything the swarm observed so far.
+
+        A fresh mission has no peers yet and this returns at once; an agent restarted
+        mid-mission gets its peers' batches and its own earlier ones (peers keep them).
+        """
+        started = time.monotonic()
+        replies = session.get(
+            f"{self.keys.history('*', 'obs')}?{range_parameters(0, None)}",
+            consolidation=zenoh.ConsolidationMode.NONE,
+            timeout=RECOVERY_TIMEOUT_S,
+        )
+        for reply in replies:
+            self._on_reply(reply)
+        held = self.core.archive.samples
+        if held:
+            log.info(
+                "recovered %d samples (%d of them own) from the swarm's history in %.3f s",
+                held,
+                self.core.stats.restored_samples,
+                time.monotonic() - started,
+            )
 
     def _on_obs(self, key: str, batch: ObsBatch) -> None:
         if self.keys.robot_id_of(key) != batch.robot:
@@ -321,9 +481,13 @@ class AgentNode:
                     break
                 self._arrived.wait(remaining)
             self._release_early(message.t)
+            started = time.monotonic()
             while (missing := self.core.missing_for(message.sent)) > 0:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0 or self.stop.is_set():
+                if time.monotonic() - started >= FETCH_AFTER_S:
+                    # Lost on the way (or never sent to us): the swarm's history has it.
+                    self._request(self.core.missing_ranges(message.sent))
+                remaining = min(deadline - time.monotonic(), FETCH_AFTER_S)
+                if deadline - time.monotonic() <= 0 or self.stop.is_set():
                     self.core.stats.barrier_timeouts += 1
                     log.warning(
                         "tick %d: %d peer messages did not arrive in %.1f s; going on without",
@@ -343,6 +507,9 @@ class AgentNode:
         with self._lock:
             out = self.core.step(now, dt)
             request = self.core.begin_decision(now) if out.wants_decision else None
+            gaps = self.core.take_gaps()
+        if gaps:
+            self._request(gaps)
         return out, request
 
     def _decide_now(self, request: DecisionRequest, now: float) -> None:
@@ -478,15 +645,27 @@ class AgentNode:
                 subscriptions.append(
                     (keys.clock, EdgeDecoder(ClockMessage, drops).handler(self._on_clock))
                 )
+            faults = self.link_faults
+            leaves = ["pose", "mic", "mission", "obs", "plan", "clock"]
             subscribers = [
-                session.declare_subscriber(key, payload_handler(handler))
-                for key, handler in subscriptions
+                session.declare_subscriber(key, payload_handler(faults.wrap(leaf, handler)))
+                for leaf, (key, handler) in zip(leaves, subscriptions, strict=False)
             ]
+            self._session = session
+            history = session.declare_queryable(self.keys.history("*", "*"), self._on_history_query)
+            fetcher = threading.Thread(target=self._fetch_loop, name="history", daemon=True)
+            fetcher.start()
+            self._recover(session)
             liveliness = session.liveliness()
             leave_check = LeaveCheck(session, self._on_join)
             peers = liveliness.declare_subscriber(
                 keys.alive("*"),
                 liveliness_handler(self._on_join, self._on_leave, after_leave=leave_check),
+                history=True,
+            )
+            supervisor = liveliness.declare_subscriber(
+                keys.supervisor,
+                liveliness_handler(self._on_supervisor_join, self._on_supervisor_leave),
                 history=True,
             )
             token = liveliness.declare_token(keys.alive(self.robot_id))
@@ -510,16 +689,22 @@ class AgentNode:
             self._send_stop()
             token.undeclare()
             peers.undeclare()
+            supervisor.undeclare()
+            history.undeclare()
+            self.link_faults.close()
         self._executor.shutdown(wait=False, cancel_futures=True)
         self._write_stats()
         return 0
 
     def _wait(self, simulated: bool) -> None:
         waited = 0
-        while not self.stop.wait(1.0):
+        while not self.stop.wait(0.1):
+            self._check_supervisor()
             waited += 1
+            if waited % 10:
+                continue
             clock = self.clock
-            if isinstance(clock, SimulatedClock) and not clock.started and waited % 10 == 0:
+            if isinstance(clock, SimulatedClock) and not clock.started and waited % 100 == 0:
                 log.warning("no simulated clock on %s yet (is swarm-sim running?)", self.keys.clock)
         if self._end_seen_at is not None:
             # Give the last messages a moment to leave before the session closes.

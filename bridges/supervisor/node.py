@@ -183,6 +183,8 @@ class Supervisor:
                 liveliness_handler(self._on_join, self._on_leave, after_leave=leave_check),
                 history=True,
             )
+            # Agents stop their robots and give up when this token goes (a dead supervisor).
+            token = session.liveliness().declare_token(keys.supervisor)
             log.info(
                 "supervising robots %s on %s: source (%.2f, %.2f), radius %g m, limit %g s",
                 self.judge.robots,
@@ -212,6 +214,7 @@ class Supervisor:
             leave_check.stop.set()
             for subscriber in [*subscribers, alive]:
                 subscriber.undeclare()
+            token.undeclare()
         self._write_summary()
         return 0
 

@@ -85,6 +85,7 @@ def plan_campaign(
             time_limit_s=mission.mission.time_limit_s,
             case_in_file=bool(mission.cases),
             record=record,
+            faults=tuple(mission.mission.faults),
         )
         for case in select_cases(mission, campaign.cases)
         for algorithm in algorithms

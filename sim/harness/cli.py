@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.harness import campaign
+from sim.harness.faults import parse_run_faults
 from sim.harness.replay import add_parsers as add_replay_parser
 from sim.harness.report import format_markdown, format_table, summarise
 from sim.harness.runner import BACKENDS, RunSpec
@@ -66,6 +67,17 @@ def add_run_parser(commands: Any) -> None:
             "sim: swarm-sim plays robots, mocap and judge (default); fake-epuck: the lab's "
             "stack on fake robots, in real time: swarm-fake-epuck (TCP, the e-puck2 "
             "protocol), swarm-epuck-bridge, swarm-supervisor, agents on the wall clock"
+        ),
+    )
+    run.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="FAULT",
+        help=(
+            "inject a fault into every run (repeatable; adds to mission.faults): "
+            "kill|stop|restart:ROBOT@T, kill|stop:sim@T (T: mission time, s), "
+            "drop:KEY=P, delay:KEY=MS (KEY: obs, plan, pose, mic, cmd); see docs/reliability.md"
         ),
     )
     run.add_argument("--namespace", help="Zenoh namespace (default: a fresh one per run)")
@@ -127,10 +139,16 @@ def run_command(args: argparse.Namespace) -> int:
             case_in_file=bool(mission.cases),
             backend=args.backend,
             record=not args.no_record,
+            faults=(*mission.mission.faults, *args.fault),
         )
         for case in cases
         for index in range(runs)
     ]
+    for spec in specs:
+        try:
+            parse_run_faults(spec.faults, spec.robots)
+        except ValueError as error:
+            raise ConfigError("--fault", f"{spec.run_id}: {error}") from None
     log.info("%d runs: %s x %d, algorithm %s, noise %s -> %s", len(specs),
              ", ".join(c.name for c in cases), runs, algorithm, noise, out)  # fmt: skip
     results = campaign.execute(specs, mission, out, stop, keep_interrupted=True)

@@ -79,7 +79,14 @@ class Child:
         return "\n".join(text[-lines:])
 
 
-def spawn(name: str, command: Sequence[str], log_path: Path) -> Child:
+def spawn(
+    name: str, command: Sequence[str], log_path: Path, *, die_with_parent: bool = True
+) -> Child:
+    """Start ``command`` logging to ``log_path``.
+
+    ``die_with_parent`` runs ``prctl`` between fork and exec: only safe while this process
+    has no other threads that may hold locks (a harness with a Zenoh session open has).
+    """
     log_path.parent.mkdir(parents=True, exist_ok=True)
     log_file = log_path.open("wb")
     process = subprocess.Popen(
@@ -89,7 +96,7 @@ def spawn(name: str, command: Sequence[str], log_path: Path) -> Child:
         stderr=subprocess.STDOUT,
         env=child_environment(),
         start_new_session=True,
-        preexec_fn=_die_with_parent,  # noqa: PLW1509 - no threads hold locks at spawn time
+        preexec_fn=_die_with_parent if die_with_parent else None,  # noqa: PLW1509
     )
     return Child(name, process, log_path, log_file)
 
@@ -98,7 +105,8 @@ def stop_all(children: Sequence[Child], *, grace_s: float = 3.0) -> None:
     """SIGINT every child still running, then SIGKILL whatever is left after ``grace_s``."""
     for child in children:
         if child.returncode is None:
-            _signal(child, signal.SIGINT)
+            send_signal(child, signal.SIGINT)
+            send_signal(child, signal.SIGCONT)  # a stopped one (a fault) handles it then
     deadline = time.monotonic() + grace_s
     for child in children:
         remaining = max(0.0, deadline - time.monotonic())
@@ -106,12 +114,13 @@ def stop_all(children: Sequence[Child], *, grace_s: float = 3.0) -> None:
             child.process.wait(timeout=remaining)
         except subprocess.TimeoutExpired:
             log.warning("%s did not stop within %.1f s: killing it", child.name, grace_s)
-            _signal(child, signal.SIGKILL)
+            send_signal(child, signal.SIGKILL)
             child.process.wait()
     for child in children:
         child.close_log()
 
 
-def _signal(child: Child, signum: signal.Signals) -> None:
+def send_signal(child: Child, signum: signal.Signals) -> None:
+    """Signal the child's whole process group; a child already gone is no error."""
     with contextlib.suppress(ProcessLookupError):
         os.killpg(child.process.pid, signum)

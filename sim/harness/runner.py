@@ -8,22 +8,35 @@ Multicast scouting is off, and each run has its own namespace, so runs never mix
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import logging
 import math
+import signal
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sim.harness.faults import (
+    FaultInjector,
+    agent_fault_args,
+    parse_run_faults,
+    sim_fault_args,
+)
 from sim.harness.ports import free_tcp_port, unique_namespace
-from sim.harness.processes import Child, console_script, spawn, stop_all
+from sim.harness.processes import Child, console_script, send_signal, spawn, stop_all
+from swarm_agent.faults import SIM_TARGET, Fault, ProcessFault
+from swarm_agent.protocol import Keys
+from swarm_agent.transport import zenoh_config
 
 log = logging.getLogger("swarm_mission")
 
 AGENT_EXIT_GRACE_S = 5.0
+# Every agent gone but the judge still there (a stopped simulator): end the run after this.
+JUDGE_ALONE_S = 3.0
 RECORDER_READY_S = 10.0
 RECORDING_FILE = "recording.mcap"
 RECORDER_EXIT_S = 10.0
@@ -49,6 +62,7 @@ class RunSpec:
     extra_agent_args: tuple[str, ...] = ()
     backend: str = "sim"
     record: bool = True
+    faults: tuple[str, ...] = ()
 
     @property
     def run_id(self) -> str:
@@ -59,6 +73,7 @@ class RunSpec:
         spec = dataclasses.asdict(self)
         spec["config"] = str(self.config)
         spec["extra_agent_args"] = list(self.extra_agent_args)
+        spec["faults"] = list(self.faults)
         return spec
 
     @classmethod
@@ -67,6 +82,7 @@ class RunSpec:
         fields = {key: value for key, value in data.items() if key in known}
         fields["config"] = Path(fields["config"])
         fields["extra_agent_args"] = tuple(fields.get("extra_agent_args", ()))
+        fields["faults"] = tuple(fields.get("faults", ()))
         return cls(**fields)
 
 
@@ -99,10 +115,11 @@ BACKENDS = ("sim", "fake-epuck")
 
 
 def _sim_commands(
-    spec: RunSpec, run_dir: Path, endpoint: str, zenoh_common: list[str]
+    spec: RunSpec, run_dir: Path, endpoint: str, zenoh_common: list[str], faults: list[Fault]
 ) -> list[tuple[str, list[str]]]:
     """The headless world: ``swarm-sim`` judges the mission and plays every bridge."""
     sim_cmd = [
+        *sim_fault_args(faults),
         *console_script("swarm-sim"),
         "--config", str(spec.config),
         "--seed", str(spec.seed),
@@ -122,7 +139,7 @@ def _sim_commands(
 
 
 def _fake_lab_commands(
-    spec: RunSpec, run_dir: Path, endpoint: str, zenoh_common: list[str]
+    spec: RunSpec, run_dir: Path, endpoint: str, zenoh_common: list[str], faults: list[Fault]
 ) -> list[tuple[str, list[str]]]:
     """The lab's own stack on fake robots: every byte to a robot is the e-puck2 protocol.
 
@@ -171,6 +188,11 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     """Run one mission to its end and clean up every process, whatever happens."""
     if spec.backend not in BACKENDS:
         raise ValueError(f"unknown backend {spec.backend!r}")
+    faults = parse_run_faults(spec.faults, spec.robots)
+    if spec.backend == "fake-epuck" and any(
+        not isinstance(f, ProcessFault) and f.key in ("pose", "mic") for f in faults
+    ):
+        raise ValueError("drop/delay of pose and mic needs --backend sim (the lab's senders)")
     run_id = spec.run_id
     run_dir = out_dir / "runs" / run_id
     namespace = spec.namespace or unique_namespace("m", spec.case, str(spec.run))
@@ -178,10 +200,14 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     endpoint = f"tcp/127.0.0.1:{port}"
     zenoh_common = ["--namespace", namespace, "--no-multicast", "--lease-ms", str(lease_ms(spec))]
     lab = spec.backend == "fake-epuck"
-    world = (_fake_lab_commands if lab else _sim_commands)(spec, run_dir, endpoint, zenoh_common)
+    commands = _fake_lab_commands if lab else _sim_commands
+    world = commands(spec, run_dir, endpoint, zenoh_common, faults)
     children: list[Child] = []
     agents: list[Child] = []
+    agent_commands: dict[int, list[str]] = {}
     started = time.monotonic()
+    injector: FaultInjector | None = None
+    interrupted: str | None = None
     try:
         for name, command in world:
             children.append(spawn(name, command, run_dir / f"{name.removeprefix('swarm-')}.log"))
@@ -207,17 +233,30 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
                 *recorder_connect,
                 "--listen", "tcp/127.0.0.1:0",
                 *zenoh_common,
+                *agent_fault_args(faults),
                 *spec.extra_agent_args,
             ]  # fmt: skip
+            agent_commands[robot] = agent_cmd
             agent = spawn(f"swarm-agent {robot}", agent_cmd, run_dir / f"agent-{robot}.log")
             children.append(agent)
             agents.append(agent)
+        if faults:
+            injector = FaultInjector(
+                faults,
+                Keys(namespace),
+                _observer_config(endpoint, lease_ms(spec)),
+                _fault_action(children, agents, agent_commands, run_dir),
+                simulated_clock=not lab,
+            )
+            injector.start()
         interrupted = _wait(children[0], agents, spec, stop)
-        if recorder is not None and not interrupted:
+        judge_failed = children[0].returncode not in (0, None)
+        if recorder is not None and not interrupted and not judge_failed:
             # It leaves by itself after the final state (--exit-on-end); a SIGINT while
             # it finishes the file and shuts down would only cut that short.
             _wait_exit(recorder, RECORDER_EXIT_S, stop)
     finally:
+        applied = injector.close() if injector is not None else []
         stop_all(children)
     wall = time.monotonic() - started
     recording = run_dir / RECORDING_FILE
@@ -225,14 +264,21 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     reports = [_read_json(run_dir / f"agent-{r}.json") for r in range(spec.robots)]
     judge = children[0] if children else None
     phase = summary.get("phase", "aborted")
-    if interrupted:
-        phase = "aborted"
     reason = summary.get("reason", "")
+    if interrupted:
+        phase, reason = "aborted", interrupted
     if not summary:
         reason = f"{judge.name} crashed" if judge and judge.returncode not in (0, None) else reason
         reason = reason or "no summary"
         if judge is not None:
             log.error("%s gave no summary; last lines of its log:\n%s", judge.name, judge.tail())
+    hit = [
+        a["fault"]
+        for a in applied
+        if f":{SIM_TARGET}@" in a["fault"] and a["applied_t"] is not None
+    ]
+    if hit and phase != "found":
+        reason = f"{reason} after fault {hit[0]}"
     mission_time = float(summary.get("mission_time_s", math.nan))
     ideal = float(summary.get("ideal_time_s", math.nan))
     success = phase == "found"
@@ -266,9 +312,61 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
         "namespace": namespace,
         "dir": str(run_dir),
         "recording": str(recording) if spec.record and recording.exists() else None,
+        "faults": applied,
         "spec": spec.to_dict(),
     }
     return RunOutcome(spec, result, summary)
+
+
+def _observer_config(endpoint: str, lease: int) -> Any:
+    """A Zenoh configuration for the harness's own session (fault timing)."""
+    args = argparse.Namespace(
+        zenoh_config=None,
+        mode="peer",
+        connect=[endpoint],
+        listen=[],
+        no_multicast=True,
+        lease_ms=lease,
+    )
+    return zenoh_config(args)
+
+
+def _fault_action(
+    children: list[Child],
+    agents: list[Child],
+    agent_commands: dict[int, list[str]],
+    run_dir: Path,
+) -> Any:
+    """What a process fault does to this run's processes (see ``FaultInjector``)."""
+    judge = children[0]
+    current = {robot: agent for robot, agent in enumerate(agents)}
+    restarts = dict.fromkeys(agent_commands, 0)
+
+    def act(fault: ProcessFault) -> str:
+        target = judge if fault.target == SIM_TARGET else current[int(fault.target)]
+        if fault.action == "kill":
+            send_signal(target, signal.SIGKILL)
+            return f"SIGKILL to {target.name} (pid {target.process.pid})"
+        if fault.action == "stop":
+            send_signal(target, signal.SIGSTOP)
+            return f"SIGSTOP to {target.name} (pid {target.process.pid})"
+        robot = int(fault.target)
+        note = ""
+        if target.returncode is None:
+            send_signal(target, signal.SIGKILL)
+            target.process.wait()
+            note = "SIGKILL, then "
+        restarts[robot] += 1
+        name = f"swarm-agent {robot} (restart {restarts[robot]})"
+        log_path = run_dir / f"agent-{robot}-restart{restarts[robot]}.log"
+        # Zenoh's threads run in this process now: no Python code between fork and exec.
+        agent = spawn(name, agent_commands[robot], log_path, die_with_parent=False)
+        children.append(agent)
+        agents.append(agent)
+        current[robot] = agent
+        return f"{note}started again (pid {agent.process.pid})"
+
+    return act
 
 
 def _start_recorder(
@@ -312,17 +410,28 @@ def _wait_exit(child: Child, timeout: float, stop: threading.Event) -> None:
         pass
 
 
-def _wait(judge: Child, agents: list[Child], spec: RunSpec, stop: threading.Event) -> bool:
-    """Wait for the judge (simulator or supervisor) to end the mission; True if interrupted."""
+def _wait(judge: Child, agents: list[Child], spec: RunSpec, stop: threading.Event) -> str | None:
+    """Wait for the judge (simulator or supervisor) to end the mission.
+
+    Returns why the run was cut short, or None if the judge ended it.
+    """
     sim = judge
     deadline = time.monotonic() + _wall_limit(spec)
     reported: set[str] = set()
+    alone_since: float | None = None
     while sim.returncode is None:
         if stop.wait(0.05):
-            return True
+            return "interrupted"
         if time.monotonic() > deadline:
             log.error("run %s/%d exceeded its wall-time limit: stopping it", spec.case, spec.run)
-            return True
+            return "wall-time limit exceeded"
+        if all(agent.returncode is not None for agent in agents):
+            alone_since = alone_since or time.monotonic()
+            if time.monotonic() - alone_since > JUDGE_ALONE_S:
+                log.error("every agent left and %s did not end the mission: stopping it", sim.name)
+                return f"every agent left; {sim.name} did not end the mission"
+        else:
+            alone_since = None
         for agent in agents:
             code = agent.returncode
             if code is not None and code != 0 and agent.name not in reported:
@@ -334,8 +443,8 @@ def _wait(judge: Child, agents: list[Child], spec: RunSpec, stop: threading.Even
     agent_deadline = time.monotonic() + AGENT_EXIT_GRACE_S
     while any(a.returncode is None for a in agents) and time.monotonic() < agent_deadline:
         if stop.wait(0.05):
-            return True
-    return False
+            return "interrupted"
+    return None
 
 
 def _read_json(path: Path) -> dict[str, Any]:

@@ -410,17 +410,18 @@ def _release(core: AgentCore, now: float) -> None:
     core.step(now, DT)
 
 
-def test_peer_obs_repeated_seq_is_ignored_and_gaps_are_counted() -> None:
+def test_peer_obs_repeated_seq_is_ignored_gaps_are_counted_and_late_fills_taken() -> None:
     core = _holding(robot=0, waypoint=(0.0, 0.0))
     deliveries = [
         (_obs(1, 0, n=3), 3, 0),  # (batch, peer samples, gaps) expected after it
         (_obs(1, 0, n=3), 3, 0),  # repeated seq: ignored
         (_obs(0, 0, n=5), 3, 0),  # our own, echoed back: ignored
         (_obs(1, 3, n=2, t0=1.0), 5, 1),  # seq 1 and 2 are missing: one gap
-        (_obs(1, 1, n=4, t0=0.5), 5, 1),  # late, older than what we have: ignored
-        (_obs(1, 3, n=2, t0=1.0), 5, 1),  # repeated again
-        (_obs(2, 0, n=1), 6, 1),  # another peer starts at 0: no gap
-        (_obs(1, 4, n=1, t0=2.0), 7, 1),  # the next one: no gap
+        (_obs(1, 1, n=4, t0=0.5), 9, 1),  # late (e.g. from history): fills part of it
+        (_obs(1, 1, n=4, t0=0.5), 9, 1),  # the same again: ignored
+        (_obs(1, 3, n=2, t0=1.0), 9, 1),  # repeated again
+        (_obs(2, 0, n=1), 10, 1),  # another peer starts at 0: no gap
+        (_obs(1, 4, n=1, t0=2.0), 11, 1),  # the next one: no gap
     ]
     now = 1.0
     for batch, peer_samples, gaps in deliveries:
@@ -434,8 +435,12 @@ def test_peer_obs_repeated_seq_is_ignored_and_gaps_are_counted() -> None:
         (1, 1),
         (1, 2),
         (1, 3),
+        (1, 4),
         (2, 1),
     ]
+    assert core.stats.gaps_filled == 1
+    assert [(g.robot, g.first, g.stop) for g in core.take_gaps()] == [(1, 1, 3)]
+    assert core.take_gaps() == []
     core.run_decision(request)
     # What was handed over is not handed over again.
     core.finish_decision(Proposal(waypoint=(0.0, 0.0)), now, charge_s=0.0)
