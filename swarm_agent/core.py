@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
 from swarm_agent.calibration import AmplitudeCalibration
@@ -102,6 +102,8 @@ class AgentStats:
     restored_samples: int = 0
     stale_peers_forgotten: int = 0
     supervisor_stops: int = 0
+    # (robot, clock time, why) whenever a peer's plan stopped counting: it left, or hung.
+    peers_forgotten: list[tuple[int, float, str]] = field(default_factory=list)
 
 
 def _finite_point(point: object) -> tuple[float, float] | None:
@@ -379,9 +381,11 @@ class AgentCore:
         """A peer is (back) in the mission: count it in barriers again."""
         self._gone.discard(robot)
 
-    def on_peer_left(self, robot: int) -> None:
+    def on_peer_left(self, robot: int, now: float | None = None) -> None:
         if robot == self.robot_id:
             return
+        if robot in self._peers and now is not None:
+            self.stats.peers_forgotten.append((robot, now, "left"))
         self._peers.pop(robot, None)
         # A restarted agent numbers its plans from 1 again; its obs carry on (restored).
         self._plan_seen.pop(robot, None)
@@ -396,6 +400,7 @@ class AgentCore:
                 self._stale.add(robot)
                 self._inbox_forget.append(robot)
                 self.stats.stale_peers_forgotten += 1
+                self.stats.peers_forgotten.append((robot, now, "silent"))
 
     # -- control ---------------------------------------------------------------------
 

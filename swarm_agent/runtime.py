@@ -356,7 +356,7 @@ class AgentNode:
             return
         self._peers.discard(robot)
         with self._arrived:
-            self.core.on_peer_left(robot)
+            self.core.on_peer_left(robot, self.clock.now())
             self._arrived.notify_all()  # a barrier may be waiting for this peer
         log.warning("peer %d left (%d peers)", robot, len(self._peers))
 
