@@ -170,6 +170,9 @@ class FaultInjector:
             subscriber = session.declare_subscriber(key, payload_handler(handler))
             try:
                 self._loop()
+                # Stay until the run ends: a restarted agent is this thread's child, and
+                # PR_SET_PDEATHSIG (see processes.spawn) fires when the spawning thread ends.
+                self.stop.wait()
             finally:
                 subscriber.undeclare()
 

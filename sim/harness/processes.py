@@ -25,10 +25,14 @@ log = logging.getLogger("swarm_mission")
 _PR_SET_PDEATHSIG = 1
 
 
+_LIBC = ctypes.CDLL("libc.so.6", use_errno=True) if sys.platform.startswith("linux") else None
+
+
 def _die_with_parent() -> None:
-    if sys.platform.startswith("linux"):
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    # Runs between fork and exec: a bare call, no dlopen (a lock another thread, e.g.
+    # one of Zenoh's, may have held at the fork), which is why libc is loaded up front.
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def console_script(name: str) -> list[str]:
@@ -79,14 +83,7 @@ class Child:
         return "\n".join(text[-lines:])
 
 
-def spawn(
-    name: str, command: Sequence[str], log_path: Path, *, die_with_parent: bool = True
-) -> Child:
-    """Start ``command`` logging to ``log_path``.
-
-    ``die_with_parent`` runs ``prctl`` between fork and exec: only safe while this process
-    has no other threads that may hold locks (a harness with a Zenoh session open has).
-    """
+def spawn(name: str, command: Sequence[str], log_path: Path) -> Child:
     log_path.parent.mkdir(parents=True, exist_ok=True)
     log_file = log_path.open("wb")
     process = subprocess.Popen(
@@ -96,7 +93,7 @@ def spawn(
         stderr=subprocess.STDOUT,
         env=child_environment(),
         start_new_session=True,
-        preexec_fn=_die_with_parent if die_with_parent else None,  # noqa: PLW1509
+        preexec_fn=_die_with_parent,  # noqa: PLW1509 - one bare libc call, see above
     )
     return Child(name, process, log_path, log_file)
 

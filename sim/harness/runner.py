@@ -359,8 +359,7 @@ def _fault_action(
         restarts[robot] += 1
         name = f"swarm-agent {robot} (restart {restarts[robot]})"
         log_path = run_dir / f"agent-{robot}-restart{restarts[robot]}.log"
-        # Zenoh's threads run in this process now: no Python code between fork and exec.
-        agent = spawn(name, agent_commands[robot], log_path, die_with_parent=False)
+        agent = spawn(name, agent_commands[robot], log_path)
         children.append(agent)
         agents.append(agent)
         current[robot] = agent

@@ -1,0 +1,188 @@
+"""Faults injected into real missions: OS processes over Zenoh on loopback.
+
+Each run is ``swarm-sim`` plus four ``swarm-agent`` processes (bs-p, case C1 of the
+paper's mission file), started by the harness with ``--fault`` as a user would.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from mcap.reader import make_reader
+
+from sim.harness.runner import RunOutcome, RunSpec, run_mission
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = ROOT / "examples" / "paper.toml"
+FORGET_WITHIN_S = 1.5  # the issue's bound on penalising a dead robot's plan
+
+
+def _run(
+    tmp_path: Path,
+    *faults: str,
+    case: str = "C1",
+    clock: str | None = None,
+    record: bool = False,
+) -> RunOutcome:
+    spec = RunSpec(
+        config=PAPER,
+        case=case,
+        run=0,
+        seed=1,
+        algorithm="bs-p",
+        robots=4,
+        noise="clean",
+        time_limit_s=300.0,
+        clock=clock,
+        faults=faults,
+        record=record,
+    )
+    return run_mission(spec, tmp_path, threading.Event())
+
+
+def _applied(outcome: RunOutcome, fault: str) -> dict[str, Any]:
+    [applied] = [a for a in outcome.result["faults"] if a["fault"] == fault]
+    assert applied["applied_t"] is not None, applied
+    return applied
+
+
+def _agent_stats(outcome: RunOutcome, robot: int) -> dict[str, Any]:
+    return json.loads((Path(outcome.result["dir"]) / f"agent-{robot}.json").read_text())
+
+
+def _track_after(outcome: RunOutcome, robot: int, t: float) -> list[tuple[float, float]]:
+    return [(x, y) for tt, x, y in outcome.summary["trajectories"][robot] if tt >= t]
+
+
+def _forgotten_by_peers(outcome: RunOutcome, robot: int, at: float) -> list[float]:
+    """How long after ``at`` each peer stopped counting ``robot``'s plan."""
+    delays = []
+    for peer in range(4):
+        if peer == robot:
+            continue
+        events = [t for r, t, _why in _agent_stats(outcome, peer)["peers_forgotten"] if r == robot]
+        assert events, f"agent {peer} never forgot robot {robot}"
+        delays.append(min(events) - at)
+    return delays
+
+
+def test_a_killed_agent_stops_its_robot_and_the_swarm_still_finds_the_source(
+    tmp_path: Path,
+) -> None:
+    outcome = _run(tmp_path, "kill:3@3")  # robot 3 is the one that finds it without faults
+    result = outcome.result
+    applied = _applied(outcome, "kill:3@3")
+    assert 3.0 <= applied["applied_t"] < 3.5
+    assert result["exit_codes"]["swarm-agent 3"] == -9
+    assert result["success"], result["reason"]
+    assert result["found_by"] != 3
+    # The simulator stops a robot whose agent left; it never moves again.
+    track = _track_after(outcome, 3, applied["applied_t"] + 0.2)
+    assert len(track) > 5 and len(set(track)) == 1, track[:5]
+    delays = _forgotten_by_peers(outcome, 3, applied["applied_t"])
+    assert all(0 <= d <= FORGET_WITHIN_S for d in delays), delays
+
+
+def test_a_stopped_agent_halts_its_robot_and_peers_stop_counting_its_plan(tmp_path: Path) -> None:
+    outcome = _run(tmp_path, "stop:3@3")
+    result = outcome.result
+    applied = _applied(outcome, "stop:3@3")
+    assert result["success"], result["reason"]
+    # The world waits for no hung agent for long, and drives its robot no longer than
+    # sim.cmd_timeout_s (0.5 s) on its last command.
+    track = _track_after(outcome, 3, applied["applied_t"] + 0.6)
+    assert len(track) > 5 and len(set(track)) == 1, track[:5]
+    delays = _forgotten_by_peers(outcome, 3, applied["applied_t"])
+    assert all(0 <= d <= FORGET_WITHIN_S for d in delays), delays
+
+
+def test_lost_observations_are_filled_from_history_and_change_nothing(tmp_path: Path) -> None:
+    clean = _run(tmp_path / "clean")
+    lossy = _run(tmp_path / "lossy", "drop:obs=0.2")
+    assert lossy.result["success"], lossy.result["reason"]
+    stats = [_agent_stats(lossy, robot) for robot in range(4)]
+    assert sum(s["gaps_requested"] for s in stats) > 0
+    assert all(s["barrier_timeouts"] == 0 for s in stats)
+    # Every lost batch came back before the barrier that needed it: lockstep stays exact.
+    assert lossy.result["mission_time_s"] == clean.result["mission_time_s"]
+    assert lossy.summary["trajectories"] == clean.summary["trajectories"]
+
+
+def _plans(recording: Path) -> list[tuple[int, int, int]]:
+    """(log time ns, robot, samples) of every plan in a recording."""
+    plans = []
+    with recording.open("rb") as stream:
+        for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
+            if channel.topic.endswith("/plan"):
+                plan = json.loads(message.data)
+                plans.append((message.log_time, plan["robot"], plan["samples"]))
+    return plans
+
+
+def _joins(recording: Path, robot: int) -> list[int]:
+    joins = []
+    with recording.open("rb") as stream:
+        for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
+            if channel.topic.endswith(f"/robot/{robot}/alive"):
+                if json.loads(message.data)["kind"] == "put":
+                    joins.append(message.log_time)
+    return joins
+
+
+def test_a_restarted_agent_recovers_every_observation_within_two_seconds(tmp_path: Path) -> None:
+    # In real time, and on C3 (about 20 s): a new Python process takes seconds to start.
+    outcome = _run(tmp_path, "restart:1@2", case="C3", clock="realtime", record=True)
+    result = outcome.result
+    applied = _applied(outcome, "restart:1@2")
+    assert result["success"], result["reason"]
+    assert "SIGKILL, then started again" in applied["note"]
+    recording = Path(result["recording"])
+    up_ns = [t for t in _joins(recording, 1) if t > applied["applied_wall"] * 1e9]
+    assert up_ns, "the restarted agent never came up"
+    plans = _plans(recording)
+    # What the swarm held when the restarted agent joined: every peer's latest count.
+    peers_held = {}
+    for t, robot, samples in plans:
+        if robot != 1 and t <= up_ns[0]:
+            peers_held[robot] = samples
+    assert len(peers_held) == 3 and min(peers_held.values()) > 0, peers_held
+    caught_up = [t for t, robot, samples in plans if robot == 1 and t > up_ns[0]
+                 and samples >= max(peers_held.values())]  # fmt: skip
+    assert caught_up, "the restarted agent never held what its peers held"
+    assert (caught_up[0] - up_ns[0]) / 1e9 <= 2.0
+    restarted = _agent_stats(outcome, 1)
+    assert restarted["restored_samples"] > 0  # its own samples from before the kill
+
+
+def test_a_dead_simulator_stops_every_agent_and_the_run_ends_aborted(tmp_path: Path) -> None:
+    outcome = _run(tmp_path, "kill:sim@3", record=True)
+    ended = time.time()
+    result = outcome.result
+    applied = _applied(outcome, "kill:sim@3")
+    assert result["outcome"] == "aborted"
+    assert "kill:sim@3" in result["reason"]
+    assert ended - applied["applied_wall"] <= 5.0
+    for robot in range(4):
+        # Each agent left by itself, having stopped its robot.
+        assert result["exit_codes"][f"swarm-agent {robot}"] == 0
+        log = (Path(result["dir"]) / f"agent-{robot}.log").read_text()
+        assert "the supervisor left" in log
+    last_cmd: dict[int, dict[str, Any]] = {}
+    with Path(result["recording"]).open("rb") as stream:
+        for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
+            if channel.topic.endswith("/cmd"):
+                last_cmd[int(channel.topic.split("/")[3])] = json.loads(message.data)
+    assert sorted(last_cmd) == [0, 1, 2, 3]
+    assert all((c["v"], c["omega"]) == (0.0, 0.0) for c in last_cmd.values()), last_cmd
+
+
+def test_a_hung_simulator_does_not_hang_the_harness(tmp_path: Path) -> None:
+    started = time.monotonic()
+    outcome = _run(tmp_path, "stop:sim@3")
+    assert outcome.result["outcome"] == "aborted"
+    assert "stop:sim@3" in outcome.result["reason"]
+    assert time.monotonic() - started < 60.0
