@@ -116,6 +116,9 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
     if args.lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(args.lease_ms))
         conf.insert_json5("transport/link/tx/keep_alive", "4")
+        # A hung peer's port still accepts TCP: a reconnection to it would wait the whole
+        # open timeout (10 s by default), and so would closing the session meanwhile.
+        conf.insert_json5("transport/unicast/open_timeout", str(args.lease_ms))
     return conf
 
 

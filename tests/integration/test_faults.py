@@ -127,9 +127,9 @@ def _joins(recording: Path, robot: int) -> list[int]:
     joins = []
     with recording.open("rb") as stream:
         for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
-            if channel.topic.endswith(f"/robot/{robot}/alive"):
-                if json.loads(message.data)["kind"] == "put":
-                    joins.append(message.log_time)
+            alive = channel.topic.endswith(f"/robot/{robot}/alive")
+            if alive and json.loads(message.data)["kind"] == "put":
+                joins.append(message.log_time)
     return joins
 
 
