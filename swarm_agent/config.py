@@ -31,12 +31,20 @@ class _Section(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, frozen=
 
 
 class Arena(_Section, frozen=True):
-    """The rectangle robots must stay in (metres)."""
+    """The rectangle robots must stay in (metres), and the geofence around it.
+
+    The geofence is this rectangle grown by ``geofence_margin_m`` on every side; both the
+    agent and the e-puck2 bridge cut any command that would take a robot across it within
+    ``geofence_horizon_s`` (``swarm_agent.geofence``). It lives here, not under ``agent``,
+    because two processes must enforce the same fence.
+    """
 
     x_min: float = -1.0
     x_max: float = 1.0
     y_min: float = -1.0
     y_max: float = 1.0
+    geofence_margin_m: NonNegative = 0.10
+    geofence_horizon_s: Annotated[float, msgspec.Meta(gt=0, le=10)] = 0.25
 
     def __post_init__(self) -> None:
         if self.x_min >= self.x_max:
@@ -204,7 +212,11 @@ class LabRobot(_Section, frozen=True):
 
 
 class EpuckBridgeSettings(_Section, frozen=True):
-    """How ``swarm-epuck-bridge`` talks to the robots and when it stops their motors."""
+    """How ``swarm-epuck-bridge`` talks to the robots and when it stops their motors.
+
+    With ``geofence`` the bridge fences every command with the robot's pose (``[arena]``'s
+    geofence) and stops a robot whose pose is older than ``pose_timeout_s``.
+    """
 
     poll_hz: Annotated[float, msgspec.Meta(gt=0, le=200)] = 50.0
     cmd_timeout_s: Positive = 0.5
@@ -214,6 +226,8 @@ class EpuckBridgeSettings(_Section, frozen=True):
     backoff_min_s: Positive = 0.1
     backoff_max_s: Positive = 5.0
     battery_period_s: Positive = 1.0
+    geofence: bool = True
+    pose_timeout_s: Positive = 0.25
 
 
 MocapSystem = Literal["vicon", "optitrack", "qualisys", "vrpn", "nokov", "mock"]
