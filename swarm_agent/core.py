@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import AgentSettings, Arena
+from swarm_agent.geofence import Geofence
 from swarm_agent.navigation import Navigator, Neighbour
 from swarm_agent.protocol import (
     FINAL_PHASES,
@@ -78,6 +79,7 @@ class AgentStats:
     peer_samples: int = 0
     obs_batches_sent: int = 0
     stale_pose_stops: int = 0
+    geofence_steps: int = 0
     yield_steps: int = 0
     obs_gaps: int = 0
     waypoint_timeouts: int = 0
@@ -337,6 +339,14 @@ class AgentCore:
                 )
                 v, omega, arrived = nav.v, nav.omega, nav.arrived
                 activity = "yielding" if nav.yielding else "driving"
+                # The navigator heads for clamped waypoints; this is for a robot pushed
+                # or slipped out of the arena, and is enforced again in the bridge.
+                fenced = Geofence.around(self.arena).limit(
+                    self.pose.x, self.pose.y, self.pose.yaw, v, omega
+                )
+                if fenced.limited:
+                    v, omega = fenced.v, fenced.omega
+                    self.stats.geofence_steps += 1
                 if nav.yielding:
                     self.stats.yield_steps += 1
             if arrived:

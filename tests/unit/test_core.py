@@ -16,6 +16,7 @@ from swarm_agent.algorithms.base import Proposal
 from swarm_agent.cli import build_core
 from swarm_agent.config import MissionFile, parse_mission
 from swarm_agent.core import AgentCore, StepOutput
+from swarm_agent.geofence import Geofence
 from swarm_agent.protocol import MicPacket, MissionState, ObsBatch, Plan, Pose
 
 DT = 0.02
@@ -166,6 +167,32 @@ def test_stale_pose_stops_the_robot() -> None:
     # A fresh pose brings it back.
     _pose(core, last_pose_at + 5.0, loop.x, loop.y, loop.yaw)
     assert core.step(last_pose_at + 5.0, DT).activity != "stopped"
+
+
+def test_a_robot_pushed_out_of_the_fence_turns_back_without_driving_further_out() -> None:
+    # Waypoints are clamped into the arena, so only a pose outside can trip the fence:
+    # beyond x_max + margin, heading 55 degrees left of the way back, which still points out.
+    fence = Geofence.around(ARENA)
+    core = _holding(waypoint=(0.5, 0.9))
+    x, y = fence.x_max + 0.05, 0.0
+    yaw = math.atan2(0.9 - y, 0.5 - x) - math.radians(55.0)
+    assert math.cos(yaw) > 0.3  # the heading points out of the fence
+    loop = Loop(core, x=x, y=y, yaw=yaw)
+    first = loop.run(DT, decide=False)[0]
+    assert first.activity == "driving" and first.v == 0.0 and first.omega > 0.0
+    assert core.stats.geofence_steps == 1
+    outs = loop.run(3.0, decide=False)
+    outside = [fence.outside(px, py) for px, py in loop.poses.values()]
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(outside))
+    assert outside[-1] == 0.0 and any(o.v > 0.0 for o in outs)  # turned, then drove back in
+    assert core.stats.geofence_steps > 1
+
+
+def test_driving_inside_the_arena_never_trips_the_fence() -> None:
+    core = _holding(waypoint=(ARENA.x_max - SETTINGS.arena_margin_m, 0.0))
+    outs = Loop(core).run(10.0, decide=False)
+    assert any(o.v > 0.1 for o in outs)
+    assert core.stats.geofence_steps == 0
 
 
 def test_stale_pose_before_the_first_decision_wants_no_decision() -> None:
