@@ -191,15 +191,23 @@ class Belief(Message, frozen=True, kw_only=True):
 
 
 WheelReason = Literal[
-    "cmd", "no-cmd", "agent-gone", "mission-not-running", "no-mission", "shutdown"
+    "cmd",
+    "geofence",
+    "no-cmd",
+    "agent-gone",
+    "mission-not-running",
+    "no-mission",
+    "no-pose",
+    "shutdown",
 ]
 
 
 class Wheels(Message, frozen=True, kw_only=True):
     """The wheel speeds the e-puck bridge just sent to a robot, and why.
 
-    ``reason`` is ``cmd`` when the agent's command drives the wheels; any other value
-    names the watchdog that zeroed them. ``packet`` counts command packets sent on this
+    ``reason`` is ``cmd`` when the agent's command drives the wheels, ``geofence`` when it
+    does with its forward speed cut by the geofence; any other value names the watchdog
+    that zeroed them. ``packet`` counts command packets sent on this
     robot's link since the bridge started; ``pose_t`` is the ``Cmd.pose_t`` applied.
     """
 

@@ -11,6 +11,7 @@ from swarm_agent import __version__
 from swarm_agent.config import EpuckBridgeSettings, LabRobot, MissionFile, load_mission, replace
 from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
 from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.geofence import Geofence
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
 
@@ -26,11 +27,16 @@ def build_parser() -> argparse.ArgumentParser:
             "Drive e-puck2 robots over their WiFi protocol: publish their microphones, "
             "battery and proximity sensors, and turn each agent's cmd into wheel speeds. "
             "Motors stop when an agent's commands stop (cmd timeout), when its agent leaves, "
-            "when the mission is not running, and when this bridge is stopped."
+            "when the mission is not running, and when this bridge is stopped. A geofence "
+            "(the [arena] plus arena.geofence_margin_m) cuts any command that would drive "
+            "a robot out of it, at the robot's pose on robot/ID/pose; a robot without a "
+            "fresh pose stops."
         ),
     )
     parser.add_argument(
-        "--config", metavar="FILE", help="mission file: robots from [[lab.robots]], [lab.epuck]"
+        "--config",
+        metavar="FILE",
+        help="mission file: robots from [[lab.robots]], [lab.epuck], the fence from [arena]",
     )
     parser.add_argument(
         "--robot",
@@ -48,6 +54,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         metavar="S",
         help="stop every robot after S s without a mission state (2.0)",
+    )
+    parser.add_argument(
+        "--no-geofence",
+        action="store_true",
+        help="do not fence commands, and drive without poses (a bench test without mocap)",
     )
     parser.add_argument("--log-level", choices=LEVELS, default="info")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -69,7 +80,14 @@ def parse_robot(text: str) -> LabRobot:
     return LabRobot(id=int(ident), host=host, port=port)
 
 
-def resolve(args: argparse.Namespace) -> tuple[list[LabRobot], EpuckBridgeSettings]:
+def resolve(
+    args: argparse.Namespace,
+) -> tuple[list[LabRobot], EpuckBridgeSettings, Geofence | None]:
+    """Robots, settings and the fence (None: none) from the file and the flags.
+
+    Without ``--config`` the fence is that of the default ``[arena]`` (the paper's 2 m x
+    2 m): the geofence is on unless ``--no-geofence`` or ``lab.epuck.geofence = false``.
+    """
     mission = load_mission(args.config) if args.config else MissionFile()
     robots = [parse_robot(text) for text in args.robot] or list(mission.lab.robots)
     if not robots:
@@ -88,20 +106,23 @@ def resolve(args: argparse.Namespace) -> tuple[list[LabRobot], EpuckBridgeSettin
             if value <= 0:
                 raise ConfigError(f"--{option.replace('_', '-')}", "must be positive")
             settings = replace(settings, **{field: value})
-    return robots, settings
+    if args.no_geofence:
+        settings = replace(settings, geofence=False)
+    fence = Geofence.around(mission.arena) if settings.geofence else None
+    return robots, settings, fence
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "epuck-bridge")
     try:
-        robots, settings = resolve(args)
+        robots, settings, fence = resolve(args)
         keys = Keys(args.namespace or DEFAULT_NAMESPACE)
         conf = zenoh_config(args)
     except (SwarmSearchError, ValueError) as error:
         print(f"swarm-epuck-bridge: error: {error}", file=sys.stderr)
         return 2
-    bridge = EpuckBridge(robots, keys, settings)
+    bridge = EpuckBridge(robots, keys, settings, fence=fence)
     stop_on_signals(bridge.stop, log, "zeroing every robot's motors, then closing the links")
     return bridge.run(conf)
 

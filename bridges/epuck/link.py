@@ -29,6 +29,7 @@ from bridges.epuck.protocol import (
     encode_command,
 )
 from swarm_agent.config import EpuckBridgeSettings
+from swarm_agent.geofence import Geofence
 from swarm_agent.protocol import LinkPhase
 
 log = logging.getLogger("epuck_bridge")
@@ -48,7 +49,12 @@ class LinkEvents(Protocol):
 
 
 class RobotLink:
-    """The bridge's side of one e-puck2: a thread that owns the socket."""
+    """The bridge's side of one e-puck2: a thread that owns the socket.
+
+    ``fence`` (``None``: no geofence, a bench test without mocap) fences every command at
+    the pose given to ``on_pose``. A pose does not wake the thread: the fence is checked
+    at every command and every poll, so it adds no packets.
+    """
 
     def __init__(
         self,
@@ -59,6 +65,7 @@ class RobotLink:
         events: LinkEvents,
         *,
         clock: Callable[[], float] = time.monotonic,
+        fence: Geofence | None = None,
     ) -> None:
         self.robot = robot
         self.host = host
@@ -67,7 +74,10 @@ class RobotLink:
         self.events = events
         self.clock = clock
         self.guard = MotorGuard(
-            cmd_timeout_s=settings.cmd_timeout_s, mission_timeout_s=settings.mission_timeout_s
+            cmd_timeout_s=settings.cmd_timeout_s,
+            mission_timeout_s=settings.mission_timeout_s,
+            fence=fence,
+            pose_timeout_s=settings.pose_timeout_s,
         )
         self.packets = 0
         self.connects = 0
@@ -93,6 +103,10 @@ class RobotLink:
             self.guard.on_cmd(v, omega, self.clock(), pose_t=pose_t)
             self._cmds += 1
         self._wake.set()
+
+    def on_pose(self, x: float, y: float, yaw: float, t: float) -> None:
+        with self._lock:
+            self.guard.on_pose(x, y, yaw, t, self.clock())
 
     def on_agent(self, alive: bool) -> None:
         with self._lock:
@@ -193,7 +207,7 @@ class RobotLink:
                 change_at = self.guard.next_change(now)
                 cmds = self._cmds
             sensors = now >= last_sensors + 0.75 * period
-            new_cmd = cmds != sent_cmds and decision.reason == "cmd"
+            new_cmd = cmds != sent_cmds and decision.commanded
             if new_cmd or (decision.left, decision.right) != sent or now >= last_sensors + period:
                 self._exchange(sock, decision, sensors=sensors)
                 sent, sent_cmds = (decision.left, decision.right), cmds

@@ -1,7 +1,8 @@
 """``swarm-epuck-bridge``'s Zenoh side: robot links in, the lab's key expressions out.
 
 Inputs: ``robot/ID/cmd`` (the agent's twist), the agent's liveliness token
-``robot/ID/alive`` and ``mission``. Outputs per robot: ``mic`` (the raw packet, the key
+``robot/ID/alive``, ``mission`` and, with a geofence, ``robot/ID/pose`` (from the mocap
+bridge). Outputs per robot: ``mic`` (the raw packet, the key
 the agent reads from ``swarm-sim`` too), ``wheels`` (what was actually sent, and why),
 ``battery``, ``proximity`` and ``link``. The links do the talking; this only routes.
 """
@@ -19,6 +20,7 @@ from bridges.epuck.guard import WheelDecision
 from bridges.epuck.link import RobotLink
 from bridges.epuck.protocol import Sensors
 from swarm_agent.config import EpuckBridgeSettings, LabRobot
+from swarm_agent.geofence import Geofence
 from swarm_agent.protocol import (
     Battery,
     Cmd,
@@ -29,6 +31,7 @@ from swarm_agent.protocol import (
     LinkState,
     MicPacket,
     MissionState,
+    Pose,
     Proximity,
     Wheels,
     encode,
@@ -48,15 +51,23 @@ STOP_JOIN_S = 3.0
 
 
 class EpuckBridge:
-    """All robots of one bridge process."""
+    """All robots of one bridge process; ``fence`` None bridges without a geofence."""
 
-    def __init__(self, robots: list[LabRobot], keys: Keys, settings: EpuckBridgeSettings) -> None:
+    def __init__(
+        self,
+        robots: list[LabRobot],
+        keys: Keys,
+        settings: EpuckBridgeSettings,
+        *,
+        fence: Geofence | None = None,
+    ) -> None:
         self.keys = keys
         self.settings = settings
+        self.fence = fence
         self.drops = DropCounter(log)
         self.stop = threading.Event()
         self.links = {
-            robot.id: RobotLink(robot.id, robot.host, robot.port, settings, self)
+            robot.id: RobotLink(robot.id, robot.host, robot.port, settings, self, fence=fence)
             for robot in robots
         }
         self._pubs: dict[tuple[int, str], Any] = {}
@@ -124,6 +135,11 @@ class EpuckBridge:
         if link is not None:
             link.on_cmd(cmd.v, cmd.omega, pose_t=cmd.pose_t)
 
+    def _on_pose(self, key: str, pose: Pose) -> None:
+        link = self._link_of(key)
+        if link is not None:
+            link.on_pose(pose.x, pose.y, pose.yaw, pose.t)
+
     def _on_mission(self, _key: str, state: MissionState) -> None:
         for link in self.links.values():
             link.on_mission(state.phase)
@@ -162,6 +178,13 @@ class EpuckBridge:
                     keys.mission, payload_handler(mission_decoder.handler(self._on_mission))
                 ),
             ]
+            if self.fence is not None:
+                pose_decoder = EdgeDecoder(Pose, self.drops)
+                subscribers.append(
+                    session.declare_subscriber(
+                        keys.pose("*"), payload_handler(pose_decoder.handler(self._on_pose))
+                    )
+                )
             leave_check = LeaveCheck(session, self._on_join)
             alive = session.liveliness().declare_subscriber(
                 keys.alive("*"),
@@ -176,6 +199,18 @@ class EpuckBridge:
                 keys.prefix,
                 self.settings.poll_hz,
             )
+            if self.fence is None:
+                log.warning("no geofence: commands are not checked against the arena")
+            else:
+                fence = self.fence
+                log.info(
+                    "geofence x %.2f..%.2f, y %.2f..%.2f m; no pose for %g s stops a robot",
+                    fence.x_min,
+                    fence.x_max,
+                    fence.y_min,
+                    fence.y_max,
+                    self.settings.pose_timeout_s,
+                )
             while not self.stop.wait(LINK_REPORT_S):
                 for robot in self.links:
                     self._publish_link(robot)

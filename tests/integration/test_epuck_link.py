@@ -1,8 +1,9 @@
-"""One robot link against a scripted e-puck2 on a real loopback socket (no Zenoh)."""
+"""One robot link against a scripted or fake e-puck2 on a real loopback socket (no Zenoh)."""
 
 from __future__ import annotations
 
 import contextlib
+import math
 import socket
 import threading
 import time
@@ -20,7 +21,10 @@ from bridges.epuck.protocol import (
     decode_command,
     encode_sensors,
 )
-from swarm_agent.config import EpuckBridgeSettings
+from sim.fake_epuck import FakeFleet
+from sim.world import World
+from swarm_agent.config import Arena, EpuckBridgeSettings, parse_mission
+from swarm_agent.geofence import Geofence
 from swarm_agent.protocol import LinkPhase
 
 SETTINGS = EpuckBridgeSettings(
@@ -221,3 +225,60 @@ def test_a_bug_in_a_handler_does_not_kill_the_link(robot: ScriptedRobot) -> None
         assert wait_until(lambda: len(events.sensors) >= 5)
         assert events.failed and robot.connections >= 2
         assert wait_until(lambda: robot.last() != (0, 0))
+
+
+def test_a_fake_robot_outside_the_fence_gets_no_linear_speed_however_it_is_commanded() -> None:
+    # The fake's world is the default 2 m arena; the bridge fences a narrower one, so the
+    # robot at x = 0.6 stands 0.2 m beyond the fence (x_max 0.3 + 0.1 m margin).
+    mission = parse_mission(
+        {
+            "sim": {"motor_noise": 0.0},
+            "cases": [{"name": "c", "start": [0.6, 0.0], "source": [0, 0]}],
+        }
+    )
+    world = World(mission, mission.cases[0], robots=1, seed=2, judge=False)
+    fence = Geofence.around(Arena(x_min=-0.3, x_max=0.3, geofence_margin_m=0.1))
+    events = Recorder()
+    feeding = threading.Event()
+    with FakeFleet(world, {0: 0}) as fleet:
+        link = RobotLink(0, *fleet.address(0), SETTINGS, events, fence=fence)
+
+        def mocap() -> None:  # what the mocap bridge would publish, at 100 Hz
+            while feeding.is_set():
+                x, y, yaw = fleet.pose(0)
+                link.on_pose(x, y, yaw, time.time())
+                time.sleep(0.01)
+
+        feeding.set()
+        feeder = threading.Thread(target=mocap, daemon=True)
+        feeder.start()
+        link.start()
+        try:
+            x0, _, yaw = fleet.pose(0)
+            outward = 0.1 if math.cos(yaw) > 0 else -0.1  # forward or reverse, whichever is out
+            link.on_agent(True)
+            link.on_mission("running")
+            for _ in range(30):  # 0.3 s of an agent commanding it further out
+                link.on_cmd(outward, 0.0)
+                time.sleep(0.01)
+            assert fleet.wheels(0) == (0, 0)
+            assert fleet.pose(0)[0] == pytest.approx(x0, abs=1e-6)
+            assert events.wheels and events.wheels[-1][0].reason == "geofence"
+            assert not any(decision.moving for decision, _ in events.wheels)
+            for _ in range(30):  # the way back in is allowed
+                link.on_cmd(-outward, 0.0)
+                time.sleep(0.01)
+            assert fleet.wheels(0) != (0, 0) and fleet.pose(0)[0] < x0 - 0.01
+            assert events.wheels[-1][0].reason == "cmd"
+            feeding.clear()  # the mocap loses the robot: the fence cannot be checked
+            feeder.join(1.0)
+            lost = time.monotonic()
+            while time.monotonic() - lost < 0.5:
+                link.on_cmd(-outward, 0.0)
+                time.sleep(0.01)
+            assert fleet.wheels(0) == (0, 0)
+            assert events.wheels[-1][0].reason == "no-pose"
+        finally:
+            feeding.clear()
+            link.stop()
+            link.join(3.0)
