@@ -134,16 +134,18 @@ def test_never_nan_whatever_the_input(values: tuple[float, float, float, float, 
 
 
 @pytest.mark.parametrize(
-    ("arena", "field"),
+    ("document", "field"),
     [
-        ({"geofence_margin_m": -0.1}, "arena.geofence_margin_m"),
-        ({"geofence_horizon_s": 0}, "arena.geofence_horizon_s"),
-        ({"geofence_horizon_s": "long"}, "arena.geofence_horizon_s"),
+        ({"arena": {"geofence_margin_m": -0.1}}, "arena.geofence_margin_m"),
+        ({"arena": {"geofence_horizon_s": 0}}, "arena.geofence_horizon_s"),
+        ({"arena": {"geofence_horizon_s": "long"}}, "arena.geofence_horizon_s"),
+        ({"lab": {"epuck": {"geofence": "yes"}}}, "lab.epuck.geofence"),
+        ({"lab": {"epuck": {"pose_timeout_s": 0}}}, "lab.epuck.pose_timeout_s"),
     ],
 )
-def test_bad_fence_settings_name_the_field(arena: dict[str, object], field: str) -> None:
+def test_bad_fence_settings_name_the_field(document: dict[str, object], field: str) -> None:
     with pytest.raises(ConfigError) as caught:
-        parse_mission({"arena": arena})
+        parse_mission(document)
     assert caught.value.field == field and "\n" not in str(caught.value)
 
 
