@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from sim.harness import campaign
+from sim.harness import campaign, faultstudy
 from sim.harness.faults import parse_run_faults
 from sim.harness.replay import add_parsers as add_replay_parser
 from sim.harness.report import format_markdown, format_table, summarise
@@ -92,6 +92,7 @@ def add_run_parser(commands: Any) -> None:
 SUBCOMMANDS: tuple[Callable[[Any], None], ...] = (
     add_run_parser,
     campaign.add_parsers,
+    faultstudy.add_parsers,
     add_scan_parser,
     add_replay_parser,
 )

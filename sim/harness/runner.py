@@ -313,6 +313,7 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
         "dir": str(run_dir),
         "recording": str(recording) if spec.record and recording.exists() else None,
         "faults": applied,
+        "ended_wall": time.time(),
         "spec": spec.to_dict(),
     }
     return RunOutcome(spec, result, summary)

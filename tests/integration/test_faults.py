@@ -14,6 +14,7 @@ from typing import Any
 
 from mcap.reader import make_reader
 
+from sim.harness.faultstudy import catch_up_s, forget_delays
 from sim.harness.runner import RunOutcome, RunSpec, run_mission
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,18 +59,6 @@ def _track_after(outcome: RunOutcome, robot: int, t: float) -> list[tuple[float,
     return [(x, y) for tt, x, y in outcome.summary["trajectories"][robot] if tt >= t]
 
 
-def _forgotten_by_peers(outcome: RunOutcome, robot: int, at: float) -> list[float]:
-    """How long after ``at`` each peer stopped counting ``robot``'s plan."""
-    delays = []
-    for peer in range(4):
-        if peer == robot:
-            continue
-        events = [t for r, t, _why in _agent_stats(outcome, peer)["peers_forgotten"] if r == robot]
-        assert events, f"agent {peer} never forgot robot {robot}"
-        delays.append(min(events) - at)
-    return delays
-
-
 def test_a_killed_agent_stops_its_robot_and_the_swarm_still_finds_the_source(
     tmp_path: Path,
 ) -> None:
@@ -83,8 +72,8 @@ def test_a_killed_agent_stops_its_robot_and_the_swarm_still_finds_the_source(
     # The simulator stops a robot whose agent left; it never moves again.
     track = _track_after(outcome, 3, applied["applied_t"] + 0.2)
     assert len(track) > 5 and len(set(track)) == 1, track[:5]
-    delays = _forgotten_by_peers(outcome, 3, applied["applied_t"])
-    assert all(0 <= d <= FORGET_WITHIN_S for d in delays), delays
+    delays = forget_delays(result)  # one per peer that stopped counting robot 3's plan
+    assert len(delays) == 3 and all(0 <= d <= FORGET_WITHIN_S for d in delays), delays
 
 
 def test_a_stopped_agent_halts_its_robot_and_peers_stop_counting_its_plan(tmp_path: Path) -> None:
@@ -96,8 +85,8 @@ def test_a_stopped_agent_halts_its_robot_and_peers_stop_counting_its_plan(tmp_pa
     # sim.cmd_timeout_s (0.5 s) on its last command.
     track = _track_after(outcome, 3, applied["applied_t"] + 0.6)
     assert len(track) > 5 and len(set(track)) == 1, track[:5]
-    delays = _forgotten_by_peers(outcome, 3, applied["applied_t"])
-    assert all(0 <= d <= FORGET_WITHIN_S for d in delays), delays
+    delays = forget_delays(result)  # one per peer that stopped counting robot 3's plan
+    assert len(delays) == 3 and all(0 <= d <= FORGET_WITHIN_S for d in delays), delays
 
 
 def test_lost_observations_are_filled_from_history_and_change_nothing(tmp_path: Path) -> None:
@@ -112,27 +101,6 @@ def test_lost_observations_are_filled_from_history_and_change_nothing(tmp_path: 
     assert lossy.summary["trajectories"] == clean.summary["trajectories"]
 
 
-def _plans(recording: Path) -> list[tuple[int, int, int]]:
-    """(log time ns, robot, samples) of every plan in a recording."""
-    plans = []
-    with recording.open("rb") as stream:
-        for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
-            if channel.topic.endswith("/plan"):
-                plan = json.loads(message.data)
-                plans.append((message.log_time, plan["robot"], plan["samples"]))
-    return plans
-
-
-def _joins(recording: Path, robot: int) -> list[int]:
-    joins = []
-    with recording.open("rb") as stream:
-        for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
-            alive = channel.topic.endswith(f"/robot/{robot}/alive")
-            if alive and json.loads(message.data)["kind"] == "put":
-                joins.append(message.log_time)
-    return joins
-
-
 def test_a_restarted_agent_recovers_every_observation_within_two_seconds(tmp_path: Path) -> None:
     # In real time, and on C3 (about 20 s): a new Python process takes seconds to start.
     outcome = _run(tmp_path, "restart:1@2", case="C3", clock="realtime", record=True)
@@ -140,20 +108,9 @@ def test_a_restarted_agent_recovers_every_observation_within_two_seconds(tmp_pat
     applied = _applied(outcome, "restart:1@2")
     assert result["success"], result["reason"]
     assert "SIGKILL, then started again" in applied["note"]
-    recording = Path(result["recording"])
-    up_ns = [t for t in _joins(recording, 1) if t > applied["applied_wall"] * 1e9]
-    assert up_ns, "the restarted agent never came up"
-    plans = _plans(recording)
-    # What the swarm held when the restarted agent joined: every peer's latest count.
-    peers_held = {}
-    for t, robot, samples in plans:
-        if robot != 1 and t <= up_ns[0]:
-            peers_held[robot] = samples
-    assert len(peers_held) == 3 and min(peers_held.values()) > 0, peers_held
-    caught_up = [t for t, robot, samples in plans if robot == 1 and t > up_ns[0]
-                 and samples >= max(peers_held.values())]  # fmt: skip
-    assert caught_up, "the restarted agent never held what its peers held"
-    assert (caught_up[0] - up_ns[0]) / 1e9 <= 2.0
+    caught_up = catch_up_s(Path(result["recording"]), 1, applied["applied_wall"])
+    assert caught_up is not None, "the restarted agent never held what its peers held"
+    assert caught_up <= 2.0
     restarted = _agent_stats(outcome, 1)
     assert restarted["restored_samples"] > 0  # its own samples from before the kill
 
