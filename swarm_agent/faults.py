@@ -41,6 +41,12 @@ MAX_DELAY_MS = 10_000.0
 log = logging.getLogger(__name__)
 
 
+def _exact(value: float) -> str:
+    """``value`` in short form, unless that would round it: the text goes to other processes."""
+    short = f"{value:g}"
+    return short if float(short) == value else repr(value)
+
+
 class FaultSyntaxError(ValueError):
     """A fault that cannot be parsed; the message says what was expected."""
 
@@ -54,7 +60,7 @@ class ProcessFault:
     at_s: float
 
     def __str__(self) -> str:
-        return f"{self.action}:{self.target}@{self.at_s:g}"
+        return f"{self.action}:{self.target}@{_exact(self.at_s)}"
 
 
 @dataclass(frozen=True)
@@ -66,7 +72,7 @@ class LinkFault:
     value: float  # a fraction for drop, milliseconds for delay
 
     def __str__(self) -> str:
-        return f"{self.action}:{self.key}={self.value:g}"
+        return f"{self.action}:{self.key}={_exact(self.value)}"
 
 
 Fault = ProcessFault | LinkFault
