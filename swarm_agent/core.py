@@ -127,11 +127,16 @@ def _wait_s(proposal: Proposal) -> float:
     return min(wait_s, MAX_WAIT_S)
 
 
-def _missing(held: Mapping[int, object], first: int, end: int) -> int:
-    """How many of the sequence numbers first..end-1 are not held (linear in what is held)."""
-    if end <= first:
-        return 0
-    return (end - first) - sum(1 for seq in held if first <= seq < end)
+def _unheld(held: Mapping[int, object], first: int, stop: int) -> list[tuple[int, int]]:
+    """The runs [first, stop) of sequence numbers not held (linear in what is held)."""
+    runs: list[tuple[int, int]] = []
+    for seq in sorted(s for s in held if first <= s < stop):
+        if seq > first:
+            runs.append((first, seq))
+        first = seq + 1
+    if first < stop:
+        runs.append((first, stop))
+    return runs
 
 
 class AgentCore:
@@ -292,8 +297,7 @@ class AgentCore:
             window = self._windows.get(robot)
             ranges = window.missing(obs_sent) if window is not None else [(0, obs_sent)]
             for first, stop in ranges:
-                if stop > first and _missing(held_obs, first, stop):
-                    gaps.append(Gap(robot, "obs", first, stop))
+                gaps.extend(Gap(robot, "obs", a, b) for a, b in _unheld(held_obs, first, stop))
             if plans_sent > self._plan_seen.get(
                 robot, 0
             ) and plans_sent not in self._held_plans.get(robot, {}):
