@@ -396,13 +396,19 @@ class AgentCore:
         self._held_plans.pop(robot, None)
         self._stale.discard(robot)
         self._gone.add(robot)
+        self._forget(robot)
+
+    def _forget(self, robot: int) -> None:
+        """Have the algorithm forget ``robot``: plans told before are void, later ones count
+        (``run_decision`` applies forgetting first)."""
+        self._inbox_plans = [(r, waypoint) for r, waypoint in self._inbox_plans if r != robot]
         self._inbox_forget.append(robot)
 
     def _forget_stale_peers(self, now: float) -> None:
         for robot, peer in self._peers.items():
             if robot not in self._stale and now - peer.received_at > PEER_FORGET_S:
                 self._stale.add(robot)
-                self._inbox_forget.append(robot)
+                self._forget(robot)
                 self.stats.stale_peers_forgotten += 1
                 self.stats.peers_forgotten.append((robot, now, "silent"))
 
@@ -565,10 +571,10 @@ class AgentCore:
             algorithm.tell(self.robot_id, request.own)
         for robot, samples in request.peer_samples:
             algorithm.tell(robot, samples)
-        for robot, waypoint in request.peer_plans:
-            algorithm.tell_plan(robot, waypoint)
         for robot in request.forgotten:
             algorithm.forget(robot)
+        for robot, waypoint in request.peer_plans:
+            algorithm.tell_plan(robot, waypoint)
         return algorithm.ask(request.position, request.t)
 
     def finish_decision(self, proposal: Proposal, now: float, *, charge_s: float) -> None:
