@@ -129,11 +129,16 @@ def _wait_s(proposal: Proposal) -> float:
     return min(wait_s, MAX_WAIT_S)
 
 
-def _missing(held: Mapping[int, object], first: int, end: int) -> int:
-    """How many of the sequence numbers first..end-1 are not held (linear in what is held)."""
-    if end <= first:
-        return 0
-    return (end - first) - sum(1 for seq in held if first <= seq < end)
+def _unheld(held: Mapping[int, object], first: int, stop: int) -> list[tuple[int, int]]:
+    """The runs [first, stop) of sequence numbers not held (linear in what is held)."""
+    runs: list[tuple[int, int]] = []
+    for seq in sorted(s for s in held if first <= s < stop):
+        if seq > first:
+            runs.append((first, seq))
+        first = seq + 1
+    if first < stop:
+        runs.append((first, stop))
+    return runs
 
 
 class AgentCore:
@@ -295,8 +300,7 @@ class AgentCore:
             window = self._windows.get(robot)
             ranges = window.missing(obs_sent) if window is not None else [(0, obs_sent)]
             for first, stop in ranges:
-                if stop > first and _missing(held_obs, first, stop):
-                    gaps.append(Gap(robot, "obs", first, stop))
+                gaps.extend(Gap(robot, "obs", a, b) for a, b in _unheld(held_obs, first, stop))
             if plans_sent > self._plan_seen.get(
                 robot, 0
             ) and plans_sent not in self._held_plans.get(robot, {}):
@@ -395,13 +399,19 @@ class AgentCore:
         self._held_plans.pop(robot, None)
         self._stale.discard(robot)
         self._gone.add(robot)
+        self._forget(robot)
+
+    def _forget(self, robot: int) -> None:
+        """Have the algorithm forget ``robot``: plans told before are void, later ones count
+        (``run_decision`` applies forgetting first)."""
+        self._inbox_plans = [(r, waypoint) for r, waypoint in self._inbox_plans if r != robot]
         self._inbox_forget.append(robot)
 
     def _forget_stale_peers(self, now: float) -> None:
         for robot, peer in self._peers.items():
             if robot not in self._stale and now - peer.received_at > PEER_FORGET_S:
                 self._stale.add(robot)
-                self._inbox_forget.append(robot)
+                self._forget(robot)
                 self.stats.stale_peers_forgotten += 1
                 self.stats.peers_forgotten.append((robot, now, "silent"))
 
@@ -570,10 +580,10 @@ class AgentCore:
             algorithm.tell(self.robot_id, request.own)
         for robot, samples in request.peer_samples:
             algorithm.tell(robot, samples)
-        for robot, waypoint in request.peer_plans:
-            algorithm.tell_plan(robot, waypoint)
         for robot in request.forgotten:
             algorithm.forget(robot)
+        for robot, waypoint in request.peer_plans:
+            algorithm.tell_plan(robot, waypoint)
         return algorithm.ask(request.position, request.t)
 
     def finish_decision(self, proposal: Proposal, now: float, *, charge_s: float) -> None:
