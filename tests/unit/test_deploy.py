@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import configparser
+import json
 import shlex
 import shutil
 import subprocess
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
@@ -25,7 +27,10 @@ EXPECTED_MODE = {
     "zenoh-peer-lan.json5": "peer",
     "zenoh-router.json5": "router",
     "zenoh-client.json5": "client",
+    "zenoh-tls-router.json5": "router",
+    "zenoh-tls-client.json5": "client",
 }
+TLS_FILES = ("zenoh-tls-router.json5", "zenoh-tls-client.json5")
 BRIDGE_UNITS = ("swarm-epuck-bridge.service", "swarm-mocap-bridge.service")
 
 
@@ -42,7 +47,7 @@ def test_zenoh_configuration_parses_with_its_mode(path: Path) -> None:
     assert conf.get_json("mode") == f'"{EXPECTED_MODE[path.name]}"'
 
 
-@pytest.mark.parametrize("name", ["zenoh-router.json5", "zenoh-client.json5"])
+@pytest.mark.parametrize("name", ["zenoh-router.json5", "zenoh-client.json5", *TLS_FILES])
 def test_router_and_client_use_the_fast_lease(name: str) -> None:
     conf = zenoh.Config.from_file(str(DEPLOY / name))
     assert conf.get_json("transport/link/tx/lease") == "1000"
@@ -54,6 +59,83 @@ def test_client_connects_to_the_routers_port() -> None:
     client = zenoh.Config.from_file(str(DEPLOY / "zenoh-client.json5"))
     assert router.get_json("listen/endpoints") == '["tcp/0.0.0.0:7447"]'
     assert client.get_json("connect/endpoints") == '["tcp/ROUTER_HOST:7447"]'
+
+
+@pytest.mark.parametrize("name", TLS_FILES)
+def test_tls_files_use_mutual_tls_and_nothing_else(name: str) -> None:
+    conf = zenoh.Config.from_file(str(DEPLOY / name))
+    assert json.loads(conf.get_json("transport/link/protocols")) == ["tls"]
+    tls = json.loads(conf.get_json("transport/link/tls"))
+    assert tls["enable_mtls"] is True
+    assert tls["root_ca_certificate"] == "/etc/swarm-search/tls/ca.pem"
+    side = "listen" if name == "zenoh-tls-router.json5" else "connect"
+    assert tls[f"{side}_certificate"] == "/etc/swarm-search/tls/host.pem"
+    assert tls[f"{side}_private_key"] == "/etc/swarm-search/tls/host.key"
+    endpoints = json.loads(conf.get_json(f"{side}/endpoints"))
+    assert endpoints == (["tls/0.0.0.0:7447"] if side == "listen" else ["tls/ROUTER_HOST:7447"])
+    if side == "connect":
+        assert tls["verify_name_on_connect"] is True
+    assert conf.get_json("scouting/multicast/enabled") == "false"
+
+
+def _acl() -> dict[str, Any]:
+    conf = zenoh.Config.from_file(str(DEPLOY / "zenoh-tls-router.json5"))
+    acl: dict[str, Any] = json.loads(conf.get_json("access_control"))
+    return acl
+
+
+def test_the_acl_denies_by_default_and_every_policy_names_what_exists() -> None:
+    acl = _acl()
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    rules = {rule["id"] for rule in acl["rules"]}
+    subjects = {subject["id"] for subject in acl["subjects"]}
+    assert len(rules) == len(acl["rules"]) and len(subjects) == len(acl["subjects"])
+    for policy in acl["policies"]:
+        assert set(policy["rules"]) <= rules, policy
+        assert set(policy["subjects"]) <= subjects, policy
+    common_names = [cn for subject in acl["subjects"] for cn in subject["cert_common_names"]]
+    assert len(common_names) == len(set(common_names)), "a CN in two subjects"
+    assert "router" not in common_names
+
+
+def _granted(subject: str) -> list[dict[str, Any]]:
+    acl = _acl()
+    rules = {rule["id"]: rule for rule in acl["rules"]}
+    return [
+        rules[name]
+        for policy in acl["policies"]
+        if subject in policy["subjects"]
+        for name in policy["rules"]
+    ]
+
+
+def test_only_the_agents_may_send_commands() -> None:
+    for subject in (s["id"] for s in _acl()["subjects"]):
+        puts_cmd = any(
+            rule["permission"] == "allow"
+            and "ingress" in rule["flows"]
+            and "put" in rule["messages"]
+            and any(key.endswith("/cmd") or key.endswith("**") for key in rule["key_exprs"])
+            for rule in _granted(subject)
+        )
+        assert puts_cmd == (subject == "agents"), subject
+
+
+def test_observers_are_denied_every_publication() -> None:
+    denied = [rule for rule in _granted("observers") if rule["permission"] == "deny"]
+    assert any(
+        rule["key_exprs"] == ["**"]
+        and "ingress" in rule["flows"]
+        and {"put", "delete", "liveliness_token"} <= set(rule["messages"])
+        for rule in denied
+    )
+    allowed = [rule for rule in _granted("observers") if rule["permission"] == "allow"]
+    assert all(
+        "ingress" not in rule["flows"] or set(rule["messages"]) <= SUBSCRIBING for rule in allowed
+    )
+
+
+SUBSCRIBING = {"declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"}
 
 
 def _args(*argv: str) -> argparse.Namespace:

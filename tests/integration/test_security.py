@@ -1,0 +1,443 @@
+"""Mutual TLS and access control with the shipped deploy files, on loopback.
+
+Every test makes its own CA and host certificates (``certs.py``), starts the router of
+``deploy/zenoh-tls-router.json5`` in this process on a free port, and gives each host a
+``deploy/zenoh-tls-client.json5`` with only its paths and endpoint changed. Negative results
+(a message that must not arrive) are judged after positive ones sent later have arrived,
+plus a short grace period, since Zenoh never reports a message it dropped.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+from certs import DEPLOY, CertificateAuthority, deploy_config
+from helpers import Processes, script, wait_for, write_mission
+from mcap.reader import make_reader
+
+from swarm_agent.protocol import Cmd, Keys, MissionState, encode
+from swarm_agent.transport import use_small_runtime
+
+ROLES = ("agent-0", "agent-1", "epuck-bridge", "mocap-bridge", "supervisor", "sim", "observer")
+ARRIVE_S = 10.0
+GRACE_S = 0.5
+# What each role's certificate lets it publish under the shipped access rules.
+ALLOWED = {
+    "agent-0": {"cmd", "obs", "plan", "belief", "alive"},
+    "epuck-bridge": {"mic", "wheels", "battery", "proximity", "link"},
+    "mocap-bridge": {"pose", "tracking"},
+    "supervisor": {"mission"},
+    "sim": {"pose", "mic", "mission", "clock"},
+    "observer": set(),
+}
+ROBOT_LEAVES = (
+    "pose", "mic", "cmd", "obs", "plan", "belief", "wheels", "battery", "proximity", "link",
+    "tracking",
+)  # fmt: skip
+
+
+class Heard:
+    """Everything a subscriber got: (key, payload), in arrival order."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[str, bytes]] = []
+        self.lock = threading.Lock()
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.items.append((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def topics(self) -> set[str]:
+        with self.lock:
+            return {key for key, _ in self.items}
+
+    def payloads(self, key: str) -> list[bytes]:
+        with self.lock:
+            return [payload for k, payload in self.items if k == key]
+
+    def wait_for(self, key: str, payload: bytes | None = None, timeout: float = ARRIVE_S) -> bool:
+        def arrived() -> bool:
+            return key in self.topics() and (payload is None or payload in self.payloads(key))
+
+        return bool(wait_for(arrived, timeout))
+
+
+@dataclass
+class Lab:
+    """A lab CA, the TLS router with the deploy ACL, and certified hosts on loopback."""
+
+    directory: Path
+    port: int
+    ca: CertificateAuthority
+    router: zenoh.Session
+    sessions: list[zenoh.Session] = field(default_factory=list)
+
+    @property
+    def endpoint(self) -> str:
+        return f"localhost:{self.port}"
+
+    def certificate(self, name: str, *, ca: CertificateAuthority | None = None) -> Path:
+        """A host folder with ``name``'s certificate, signed by ``ca`` (default: the lab's)."""
+        folder = self.directory / (name if ca is None else f"{name}-{ca.name.replace(' ', '-')}")
+        if not (folder / "host.pem").exists():
+            (ca or self.ca).host(folder, name)
+            if ca is not None:  # an outsider still trusts the lab's CA for the router
+                shutil.copy(self.directory / "router" / "ca.pem", folder / "ca.pem")
+        return folder
+
+    def client_file(self, name: str, *, ca: CertificateAuthority | None = None) -> Path:
+        """``deploy/zenoh-tls-client.json5`` for the host ``name``."""
+        folder = self.certificate(name, ca=ca)
+        return deploy_config(
+            "zenoh-tls-client.json5", folder / "zenoh.json5", tls_dir=folder, endpoint=self.endpoint
+        )
+
+    def client_config(self, name: str, *, ca: CertificateAuthority | None = None) -> zenoh.Config:
+        conf = zenoh.Config.from_file(str(self.client_file(name, ca=ca)))
+        conf.insert_json5("connect/timeout_ms", "2000")  # fail fast, not in the lab's 10 s
+        return conf
+
+    def open(self, name: str) -> zenoh.Session:
+        session = zenoh.open(self.client_config(name))
+        self.sessions.append(session)
+        return session
+
+    def close(self) -> None:
+        for session in [*self.sessions, self.router]:
+            session.close()
+
+
+@pytest.fixture
+def lab(tmp_path: Path, free_port: Callable[[], int]) -> Iterator[Lab]:
+    use_small_runtime()
+    ca = CertificateAuthority.create()
+    tls = tmp_path / "tls"
+    router_dir = ca.host(
+        tls / "router", "router", dns_names=("localhost",), ip_addresses=("127.0.0.1",)
+    )
+    port = free_port()
+    router_file = deploy_config(
+        "zenoh-tls-router.json5",
+        router_dir / "zenoh.json5",
+        tls_dir=router_dir,
+        endpoint=f"127.0.0.1:{port}",
+    )
+    router = zenoh.open(zenoh.Config.from_file(str(router_file)))
+    lab = Lab(tls, port, ca, router)
+    try:
+        yield lab
+    finally:
+        lab.close()
+
+
+def _subscribe(session: zenoh.Session, key: str) -> Heard:
+    heard = Heard()
+    session.declare_subscriber(key, heard)
+    return heard
+
+
+def _until_heard(heard: Heard, send: Callable[[], None], key: str) -> bool:
+    """Send again and again until ``heard`` has ``key``: subscriptions take a moment to
+    reach the router, and a put before that goes nowhere."""
+    deadline = time.monotonic() + ARRIVE_S
+    while time.monotonic() < deadline:
+        send()
+        if heard.wait_for(key, timeout=0.1):
+            return True
+    return False
+
+
+# -- who may connect -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "credentials", ["no certificate", "certificate of another CA", "plain tcp"]
+)
+def test_a_client_without_a_lab_certificate_cannot_connect(lab: Lab, credentials: str) -> None:
+    if credentials == "no certificate":
+        conf = lab.client_config("agent-0")
+        conf.insert_json5("transport/link/tls/connect_certificate", "null")
+        conf.insert_json5("transport/link/tls/connect_private_key", "null")
+    elif credentials == "certificate of another CA":
+        conf = lab.client_config("agent-0", ca=CertificateAuthority.create("other CA"))
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{lab.port}"]))
+        conf.insert_json5("connect/timeout_ms", "2000")
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    with pytest.raises(Exception, match="Unable to connect"):
+        zenoh.open(conf)
+    # The control: the same router lets a lab certificate in at once.
+    assert lab.open("agent-0").info.routers_zid() == [lab.router.info.zid()]
+
+
+def test_a_peer_with_a_foreign_certificate_hears_nothing_and_is_not_heard(lab: Lab) -> None:
+    """A peer does not give up when its link fails: it runs on, cut off."""
+    namespace = "foreign"
+    keys = Keys(namespace)
+    conf = lab.client_config("agent-0", ca=CertificateAuthority.create("other CA"))
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/exit_on_failure", "false")
+    conf.insert_json5("connect/timeout_ms", "0")
+    conf.insert_json5("listen/endpoints", "[]")
+    outsider = zenoh.open(conf)
+    lab.sessions.append(outsider)
+    outsider_heard = _subscribe(outsider, f"swarm/{namespace}/**")
+    observer_heard = _subscribe(lab.open("observer"), f"swarm/{namespace}/**")
+    agent = lab.open("agent-1")
+
+    outsider.put(keys.cmd(0), b"outsider")
+    assert _until_heard(observer_heard, lambda: agent.put(keys.cmd(1), b"agent"), keys.cmd(1))
+    outsider.put(keys.cmd(0), b"outsider")
+    time.sleep(GRACE_S)
+    assert keys.cmd(0) not in observer_heard.topics()
+    assert outsider_heard.payloads(keys.cmd(1)) == []
+    assert outsider.info.routers_zid() == [] and outsider.info.peers_zid() == []
+
+
+def test_a_lab_certificate_the_rules_do_not_name_gets_nothing_through(lab: Lab) -> None:
+    """Signed by the lab's CA but not in any subject: the link opens, default deny does the rest."""
+    keys = Keys("stranger")
+    stranger = lab.open("stranger")
+    assert stranger.info.routers_zid() == [lab.router.info.zid()]
+    stranger_heard = _subscribe(stranger, "swarm/stranger/**")
+    observer_heard = _subscribe(lab.open("observer"), "swarm/stranger/**")
+    agent = lab.open("agent-0")
+
+    stranger.put(keys.cmd(3), b"stranger")
+    assert _until_heard(observer_heard, lambda: agent.put(keys.cmd(0), b"agent"), keys.cmd(0))
+    stranger.put(keys.cmd(3), b"stranger")
+    time.sleep(GRACE_S)
+    assert keys.cmd(3) not in observer_heard.topics()
+    assert stranger_heard.payloads(keys.cmd(0)) == []
+
+
+# -- who may publish what ------------------------------------------------------------------------
+
+
+def test_an_observer_cannot_command_a_robot_but_an_agent_can(lab: Lab, namespace: str) -> None:
+    keys = Keys(namespace)
+    bridge_heard = _subscribe(lab.open("epuck-bridge"), keys.cmd("*"))
+    observer = lab.open("observer")
+    observer_heard = _subscribe(observer, keys.cmd("*"))
+    agent = lab.open("agent-0")
+    spoof = encode(Cmd(t=0.0, v=0.5, omega=0.0))
+
+    observer.put(keys.cmd(1), spoof)
+    # The agent's command reaches the bridge, and the observer's link is up and routed:
+    assert _until_heard(bridge_heard, lambda: agent.put(keys.cmd(0), b"agent"), keys.cmd(0))
+    assert observer_heard.wait_for(keys.cmd(0))
+    for _ in range(5):
+        observer.put(keys.cmd(1), spoof)
+        observer.put(keys.cmd(0), spoof)
+    agent.put(keys.cmd(0), b"after")
+    assert bridge_heard.wait_for(keys.cmd(0), b"after")
+    time.sleep(GRACE_S)
+    assert keys.cmd(1) not in bridge_heard.topics()
+    assert spoof not in bridge_heard.payloads(keys.cmd(0))
+    # The observer did publish: its own subscriber hears it, inside its own session, where
+    # no access rule applies (they filter links, not sessions).
+    assert observer_heard.payloads(keys.cmd(1)) == [spoof] * 6
+
+
+def test_every_role_publishes_exactly_its_own_keys(lab: Lab, namespace: str) -> None:
+    """Each role puts on every key of a mission; an observer hears what the rules allow."""
+    keys = Keys(namespace)
+    observer = lab.open("observer")
+    heard = _subscribe(observer, f"swarm/{namespace}/**")
+    tokens: set[str] = set()
+    tokens_lock = threading.Lock()
+
+    def on_token(sample: zenoh.Sample) -> None:
+        with tokens_lock:
+            tokens.add(str(sample.key_expr))
+
+    observer.liveliness().declare_subscriber(keys.alive("*"), on_token)
+    robot = {role: index for index, role in enumerate(ALLOWED)}  # one robot id per role
+    publishers = {role: lab.open(role) for role in ALLOWED}
+    kept: list[Any] = []
+    for role, session in publishers.items():
+        kept.append(session.liveliness().declare_token(keys.alive(robot[role])))
+
+    def everything(role: str) -> None:
+        session = publishers[role]
+        for leaf in ROBOT_LEAVES:
+            session.put(keys.robot(robot[role], leaf), role.encode())
+        session.put(keys.mission, role.encode())
+        session.put(keys.clock, role.encode())
+
+    def leaf_of(key: str) -> str:
+        return key.rsplit("/", 1)[-1]
+
+    def heard_from(role: str) -> set[str]:
+        published = {leaf_of(key) for key, payload in list(heard.items) if payload == role.encode()}
+        with tokens_lock:
+            alive = {leaf_of(key) for key in tokens if key == keys.alive(robot[role])}
+        return published | alive
+
+    expected = {role: allowed for role, allowed in ALLOWED.items()}
+    deadline = time.monotonic() + ARRIVE_S
+    while time.monotonic() < deadline:
+        for role in publishers:
+            everything(role)
+        if all(expected[role] <= heard_from(role) for role in publishers):
+            break
+        time.sleep(0.1)
+    for role in publishers:
+        everything(role)  # once more, after every allowed key is known to arrive
+    time.sleep(GRACE_S)
+    got = {role: heard_from(role) for role in publishers}
+    assert got == expected
+
+
+def test_an_observer_hears_the_whole_mission_and_the_agents_liveliness(
+    lab: Lab, namespace: str
+) -> None:
+    keys = Keys(namespace)
+    observer = lab.open("observer")
+    heard = _subscribe(observer, f"swarm/{namespace}/**")
+    agent = lab.open("agent-0")
+    token = agent.liveliness().declare_token(keys.alive(0))
+    sends = {
+        keys.cmd(0): (agent, b"cmd"),
+        keys.obs(0): (agent, b"obs"),
+        keys.mic(0): (lab.open("epuck-bridge"), b"mic"),
+        keys.pose(0): (lab.open("mocap-bridge"), b"pose"),
+        keys.mission: (lab.open("supervisor"), b"mission"),
+    }
+
+    def send_all() -> None:
+        for key, (session, payload) in sends.items():
+            session.put(key, payload)
+
+    assert _until_heard(heard, send_all, keys.mission)
+    assert wait_for(lambda: set(sends) <= heard.topics(), ARRIVE_S), heard.topics()
+    # A liveliness query, as LeaveCheck asks whether an agent is still there:
+    replies = observer.liveliness().get(keys.alive("*"), timeout=5.0)
+    alive = [str(reply.ok.key_expr) for reply in replies if reply.ok is not None]
+    assert alive == [keys.alive(0)]
+    token.undeclare()
+
+
+# -- the real console scripts -----------------------------------------------------------------
+
+
+def _recorded_cmds(path: Path) -> dict[str, list[dict[str, Any]]]:
+    cmds: dict[str, list[dict[str, Any]]] = {}
+    with path.open("rb") as stream:
+        for _schema, channel, message in make_reader(stream).iter_messages():
+            if channel.topic.endswith("/cmd"):
+                cmds.setdefault(channel.topic, []).append(json.loads(message.data))
+    return cmds
+
+
+def test_a_mission_runs_over_mutual_tls_and_an_observer_cannot_disturb_it(
+    lab: Lab, tmp_path: Path, namespace: str
+) -> None:
+    """swarm-sim, two swarm-agent and swarm-record, each with its own certificate and the
+    deploy client file; an observer tries to abort the mission and to drive robot 0."""
+    robots = 2
+    keys = Keys(namespace)
+    config = write_mission(
+        tmp_path / "mission.toml",
+        robots=robots,
+        time_limit_s=20.0,
+        cases=(("near", (0.0, 0.0), (0.3, 0.3)),),
+    )
+    recording = tmp_path / "recording.mcap"
+    zenoh_args = ["--namespace", namespace]
+    with Processes(tmp_path / "logs") as procs:
+        recorder = procs.spawn(
+            "swarm-record",
+            [
+                script("swarm-record"), "--out", str(recording), "--exit-on-end",
+                "--zenoh-config", str(lab.client_file("observer")), *zenoh_args,
+            ],
+        )  # fmt: skip
+        assert wait_for(lambda: "recording swarm/" in recorder.log(), 20.0), recorder.describe()
+        sim = procs.spawn(
+            "swarm-sim",
+            [
+                script("swarm-sim"), "--config", str(config),
+                "--summary", str(tmp_path / "sim.json"),
+                "--zenoh-config", str(lab.client_file("sim")), *zenoh_args,
+            ],
+        )  # fmt: skip
+        for robot in range(robots):
+            procs.spawn(
+                f"swarm-agent {robot}",
+                [
+                    script("swarm-agent"), "--id", str(robot), "--config", str(config),
+                    "--exit-on-end", "--stats", str(tmp_path / f"agent-{robot}.json"),
+                    "--zenoh-config", str(lab.client_file(f"agent-{robot}")), *zenoh_args,
+                ],
+            )  # fmt: skip
+        observer = lab.open("observer")
+        spoofs = 0
+        while sim.returncode is None and spoofs < 400:
+            observer.put(keys.mission, encode(MissionState(phase="aborted", t=0.0, reason="spoof")))
+            observer.put(keys.cmd(0), encode(Cmd(t=0.0, v=9.5, omega=0.0)))
+            spoofs += 1
+            time.sleep(0.05)
+        codes = procs.wait_all(60.0)
+        assert all(code == 0 for code in codes.values()), f"{codes}\n{procs.describe()}"
+
+    summary = json.loads((tmp_path / "sim.json").read_text())
+    assert summary["phase"] in ("found", "timeout"), summary.get("reason")
+    assert summary["ticks"] > 10
+    for robot in range(robots):
+        stats = json.loads((tmp_path / f"agent-{robot}.json").read_text())
+        assert stats["phase"] == summary["phase"]
+        assert stats["decisions"] > 0
+    cmds = _recorded_cmds(recording)
+    assert set(cmds) == {keys.cmd(robot) for robot in range(robots)}
+    assert all(cmd["v"] != 9.5 for cmd in cmds[keys.cmd(0)])
+    assert spoofs > 5, "the mission ended before the observer could try anything"
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="no openssl")
+def test_the_lab_certificate_script_makes_certificates_the_router_accepts(
+    tmp_path: Path, free_port: Callable[[], int], namespace: str
+) -> None:
+    out = tmp_path / "lab-certs"
+    made = subprocess.run(
+        [str(DEPLOY / "make-lab-certs.sh"), str(out), "localhost,127.0.0.1", "agent-0", "observer"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert made.returncode == 0, made.stderr
+    assert (out / "router" / "host.pem").exists() and (out / "observer" / "host.key").exists()
+    assert oct((out / "agent-0" / "host.key").stat().st_mode & 0o777) == "0o600"
+    use_small_runtime()
+    port = free_port()
+    router_file = deploy_config(
+        "zenoh-tls-router.json5",
+        tmp_path / "router.json5",
+        tls_dir=out / "router",
+        endpoint=f"127.0.0.1:{port}",
+    )
+
+    def client(name: str) -> zenoh.Session:
+        path = deploy_config(
+            "zenoh-tls-client.json5",
+            tmp_path / f"{name}.json5",
+            tls_dir=out / name,
+            endpoint=f"localhost:{port}",
+        )
+        return zenoh.open(zenoh.Config.from_file(str(path)))
+
+    keys = Keys(namespace)
+    with zenoh.open(zenoh.Config.from_file(str(router_file))), client("observer") as observer:
+        heard = _subscribe(observer, keys.cmd("*"))
+        with client("agent-0") as agent:
+            assert _until_heard(heard, lambda: agent.put(keys.cmd(0), b"go"), keys.cmd(0))
