@@ -49,6 +49,7 @@ class RunSpec:
     extra_agent_args: tuple[str, ...] = ()
     backend: str = "sim"
     record: bool = True
+    connect: tuple[str, ...] = ()  # extra endpoints every process connects to, e.g. a router
 
     @property
     def run_id(self) -> str:
@@ -59,6 +60,7 @@ class RunSpec:
         spec = dataclasses.asdict(self)
         spec["config"] = str(self.config)
         spec["extra_agent_args"] = list(self.extra_agent_args)
+        spec["connect"] = list(self.connect)
         return spec
 
     @classmethod
@@ -67,6 +69,7 @@ class RunSpec:
         fields = {key: value for key, value in data.items() if key in known}
         fields["config"] = Path(fields["config"])
         fields["extra_agent_args"] = tuple(fields.get("extra_agent_args", ()))
+        fields["connect"] = tuple(fields.get("connect", ()))
         return cls(**fields)
 
 
@@ -88,6 +91,12 @@ def lease_ms(spec: RunSpec) -> int:
     if spec.lease_ms is not None:
         return spec.lease_ms
     return 2000 + 250 * max(0, spec.robots - 8)
+
+
+def zenoh_args(spec: RunSpec, namespace: str) -> list[str]:
+    """The Zenoh options every process of a run gets, whatever its role."""
+    connect = [arg for endpoint in spec.connect for arg in ("--connect", endpoint)]
+    return ["--namespace", namespace, "--no-multicast", "--lease-ms", str(lease_ms(spec)), *connect]
 
 
 def _wall_limit(spec: RunSpec) -> float:
@@ -176,7 +185,7 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     namespace = spec.namespace or unique_namespace("m", spec.case, str(spec.run))
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    zenoh_common = ["--namespace", namespace, "--no-multicast", "--lease-ms", str(lease_ms(spec))]
+    zenoh_common = zenoh_args(spec, namespace)
     lab = spec.backend == "fake-epuck"
     world = (_fake_lab_commands if lab else _sim_commands)(spec, run_dir, endpoint, zenoh_common)
     children: list[Child] = []
