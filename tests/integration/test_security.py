@@ -9,6 +9,7 @@ plus a short grace period, since Zenoh never reports a message it dropped.
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 import subprocess
@@ -26,7 +27,7 @@ from helpers import Processes, script, wait_for, write_mission
 from mcap.reader import make_reader
 
 from swarm_agent.protocol import Cmd, Keys, MissionState, encode
-from swarm_agent.transport import use_small_runtime
+from swarm_agent.transport import add_zenoh_arguments, use_small_runtime, zenoh_config
 
 ROLES = ("agent-0", "agent-1", "epuck-bridge", "mocap-bridge", "supervisor", "sim", "observer")
 ARRIVE_S = 10.0
@@ -180,6 +181,28 @@ def test_a_client_without_a_lab_certificate_cannot_connect(lab: Lab, credentials
         zenoh.open(conf)
     # The control: the same router lets a lab certificate in at once.
     assert lab.open("agent-0").info.routers_zid() == [lab.router.info.zid()]
+
+
+def test_the_client_file_refuses_plain_tcp_even_when_asked_for_it(
+    lab: Lab, free_port: Callable[[], int]
+) -> None:
+    """``--connect tcp/...`` on top of the TLS client file: no plain link to anybody."""
+    port = free_port()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"router"')
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    plain = zenoh.open(conf)
+    lab.sessions.append(plain)
+    parser = argparse.ArgumentParser()
+    add_zenoh_arguments(parser)
+    args = parser.parse_args(
+        ["--zenoh-config", str(lab.client_file("agent-0")), "--connect", f"tcp/127.0.0.1:{port}"]
+    )
+    client = zenoh_config(args)
+    client.insert_json5("connect/timeout_ms", "1000")
+    with pytest.raises(Exception, match="Unable to connect"):
+        zenoh.open(client)
 
 
 def test_a_peer_with_a_foreign_certificate_hears_nothing_and_is_not_heard(lab: Lab) -> None:
