@@ -63,6 +63,7 @@ class RunSpec:
     backend: str = "sim"
     record: bool = True
     faults: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()  # extra endpoints every process connects to, e.g. a router
 
     @property
     def run_id(self) -> str:
@@ -74,6 +75,7 @@ class RunSpec:
         spec["config"] = str(self.config)
         spec["extra_agent_args"] = list(self.extra_agent_args)
         spec["faults"] = list(self.faults)
+        spec["connect"] = list(self.connect)
         return spec
 
     @classmethod
@@ -83,6 +85,7 @@ class RunSpec:
         fields["config"] = Path(fields["config"])
         fields["extra_agent_args"] = tuple(fields.get("extra_agent_args", ()))
         fields["faults"] = tuple(fields.get("faults", ()))
+        fields["connect"] = tuple(fields.get("connect", ()))
         return cls(**fields)
 
 
@@ -104,6 +107,12 @@ def lease_ms(spec: RunSpec) -> int:
     if spec.lease_ms is not None:
         return spec.lease_ms
     return 2000 + 250 * max(0, spec.robots - 8)
+
+
+def zenoh_args(spec: RunSpec, namespace: str) -> list[str]:
+    """The Zenoh options every process of a run gets, whatever its role."""
+    connect = [arg for endpoint in spec.connect for arg in ("--connect", endpoint)]
+    return ["--namespace", namespace, "--no-multicast", "--lease-ms", str(lease_ms(spec)), *connect]
 
 
 def _wall_limit(spec: RunSpec) -> float:
@@ -198,7 +207,7 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     namespace = spec.namespace or unique_namespace("m", spec.case, str(spec.run))
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    zenoh_common = ["--namespace", namespace, "--no-multicast", "--lease-ms", str(lease_ms(spec))]
+    zenoh_common = zenoh_args(spec, namespace)
     lab = spec.backend == "fake-epuck"
     commands = _fake_lab_commands if lab else _sim_commands
     world = commands(spec, run_dir, endpoint, zenoh_common, faults)
