@@ -26,7 +26,7 @@ from certs import DEPLOY, CertificateAuthority, deploy_config
 from helpers import Processes, script, wait_for, write_mission
 from mcap.reader import make_reader
 
-from swarm_agent.protocol import Cmd, Keys, MissionState, encode
+from swarm_agent.protocol import Cmd, Keys, MissionState, ObsBatch, encode
 from swarm_agent.transport import add_zenoh_arguments, use_small_runtime, zenoh_config
 
 ROLES = ("agent-0", "agent-1", "epuck-bridge", "mocap-bridge", "supervisor", "sim", "observer")
@@ -464,3 +464,39 @@ def test_the_lab_certificate_script_makes_certificates_the_router_accepts(
         heard = _subscribe(observer, keys.cmd("*"))
         with client("agent-0") as agent:
             assert _until_heard(heard, lambda: agent.put(keys.cmd(0), b"go"), keys.cmd(0))
+
+
+def test_only_agents_answer_history_queries(lab: Lab, namespace: str) -> None:
+    """A history reply becomes an observation: an observer must not be able to give one."""
+    keys = Keys(namespace)
+    key = keys.history(1, "obs")
+    batch = encode(ObsBatch(robot=1, seq=0, stamp=0.0, t=[0.0], x=[0.0], y=[0.0], spl=[60.0]))
+    fake = encode(ObsBatch(robot=1, seq=0, stamp=0.0, t=[0.0], x=[0.5], y=[0.5], spl=[99.0]))
+    answered: list[str] = []
+
+    def answer(payload: bytes, who: str) -> Callable[[zenoh.Query], None]:
+        def reply(query: zenoh.Query) -> None:
+            answered.append(who)
+            query.reply(key, payload)
+
+        return reply
+
+    kept = [
+        lab.open("agent-1").declare_queryable(keys.history("*", "*"), answer(batch, "agent")),
+        lab.open("observer").declare_queryable(keys.history("*", "*"), answer(fake, "observer")),
+    ]
+    asker = lab.open("agent-0")
+    deadline = time.monotonic() + ARRIVE_S
+    replies: list[bytes] = []
+    while not replies and time.monotonic() < deadline:
+        replies = [
+            r.ok.payload.to_bytes()
+            for r in asker.get(f"{key}?from=0", timeout=1.0)
+            if r.ok is not None
+        ]
+    assert replies == [batch]  # the agent's answer, never the observer's
+    # An observer may read the history (it may subscribe to everything anyway).
+    read = lab.open("observer").get(f"{key}?from=0", timeout=1.0)
+    assert [r.ok.payload.to_bytes() for r in read if r.ok is not None] == [batch]
+    assert "observer" not in answered
+    assert kept

@@ -135,7 +135,8 @@ def test_observers_are_denied_every_publication() -> None:
     )
 
 
-SUBSCRIBING = {"declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"}
+# What only reads: subscribing, liveliness, and queries (only agents may answer them).
+SUBSCRIBING = {"declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "query"}
 
 
 def _args(*argv: str) -> argparse.Namespace:
