@@ -13,14 +13,14 @@ a pending decision all give a zero command.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import AgentSettings, Arena
 from swarm_agent.geofence import Geofence
-from swarm_agent.history import ObsArchive, PlanHistory, SeqWindow
+from swarm_agent.history import ObsArchive, PlanHistory, SeqWindow, runs_missing
 from swarm_agent.navigation import Navigator, Neighbour
 from swarm_agent.protocol import (
     FINAL_PHASES,
@@ -127,18 +127,6 @@ def _wait_s(proposal: Proposal) -> float:
     if not math.isfinite(wait_s) or wait_s < 0.0:
         return HOLD_AFTER_NULL_MOVE_S
     return min(wait_s, MAX_WAIT_S)
-
-
-def _unheld(held: Mapping[int, object], first: int, stop: int) -> list[tuple[int, int]]:
-    """The runs [first, stop) of sequence numbers not held (linear in what is held)."""
-    runs: list[tuple[int, int]] = []
-    for seq in sorted(s for s in held if first <= s < stop):
-        if seq > first:
-            runs.append((first, seq))
-        first = seq + 1
-    if first < stop:
-        runs.append((first, stop))
-    return runs
 
 
 class AgentCore:
@@ -300,7 +288,7 @@ class AgentCore:
             window = self._windows.get(robot)
             ranges = window.missing(obs_sent) if window is not None else [(0, obs_sent)]
             for first, stop in ranges:
-                gaps.extend(Gap(robot, "obs", a, b) for a, b in _unheld(held_obs, first, stop))
+                gaps.extend(Gap(robot, "obs", a, b) for a, b in runs_missing(held_obs, first, stop))
             if plans_sent > self._plan_seen.get(
                 robot, 0
             ) and plans_sent not in self._held_plans.get(robot, {}):

@@ -10,10 +10,23 @@ Sans-IO: the runtime turns ``missing`` ranges into queries and replies into batc
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 from swarm_agent.protocol import ObsBatch, Plan
+
+
+def runs_missing(present: Iterable[int], first: int, stop: int) -> list[tuple[int, int]]:
+    """The runs [a, b) of numbers within [first, stop) not in ``present``, in order (linear
+    in what is present, not in the width of the range)."""
+    runs: list[tuple[int, int]] = []
+    for seq in sorted(s for s in present if first <= s < stop):
+        if seq > first:
+            runs.append((first, seq))
+        first = seq + 1
+    if first < stop:
+        runs.append((first, stop))
+    return runs
 
 
 class SeqWindow:
@@ -47,15 +60,7 @@ class SeqWindow:
 
     def missing(self, end: int) -> list[tuple[int, int]]:
         """The ranges [first, stop) of seqs below ``end`` not received, in order."""
-        ranges: list[tuple[int, int]] = []
-        first = self.contiguous
-        for seq in sorted(s for s in self._beyond if s < end):
-            if seq > first:
-                ranges.append((first, seq))
-            first = seq + 1
-        if first < end:
-            ranges.append((first, end))
-        return ranges
+        return runs_missing(self._beyond, self.contiguous, end)
 
     def count_missing(self, end: int, held: dict[int, object] | None = None) -> int:
         """How many seqs below ``end`` are neither received nor in ``held``."""
