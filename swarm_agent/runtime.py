@@ -236,22 +236,6 @@ class AgentNode:
         for message in messages:
             query.reply(self.keys.history(message.robot, leaf), encode(message))
 
-    def _on_history_obs(self, key: str, batch: ObsBatch) -> None:
-        if self.keys.robot_id_of(key) != batch.robot:
-            self.drops.drop(key, f"history obs claims robot {batch.robot}")
-            return
-        with self._arrived:
-            self.core.on_peer_obs(batch)
-            self._arrived.notify_all()
-
-    def _on_history_plan(self, key: str, plan: Plan) -> None:
-        if self.keys.robot_id_of(key) != plan.robot:
-            self.drops.drop(key, f"history plan claims robot {plan.robot}")
-            return
-        with self._arrived:
-            self.core.on_peer_plan(plan, self.clock.now())
-            self._arrived.notify_all()
-
     def _on_reply(self, reply: Any) -> None:
         sample = getattr(reply, "ok", None)
         if sample is None:
@@ -262,11 +246,11 @@ class AgentNode:
             if key.endswith("/obs/history"):
                 batch = self._obs_decoder.decode(key, payload)
                 if batch is not None:
-                    self._on_history_obs(key, batch)
+                    self._on_obs(key, batch)  # the same checks as a live batch
             elif key.endswith("/plan/history"):
                 plan = self._plan_decoder.decode(key, payload)
                 if plan is not None:
-                    self._on_history_plan(key, plan)
+                    self._on_plan(key, plan)
         except Exception:
             log.exception("history reply on %s failed", key)
 

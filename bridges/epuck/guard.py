@@ -11,6 +11,7 @@ latest pose, and a robot without a fresh pose stops: the fence cannot be checked
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import get_args
 
 from swarm_agent.epuck import twist_to_steps
 from swarm_agent.geofence import Geofence
@@ -36,14 +37,8 @@ class WheelDecision:
 
 STOPPED: dict[WheelReason, WheelDecision] = {
     reason: WheelDecision(0, 0, reason)
-    for reason in (
-        "no-cmd",
-        "agent-gone",
-        "mission-not-running",
-        "no-mission",
-        "no-pose",
-        "shutdown",
-    )
+    for reason in get_args(WheelReason)
+    if reason not in ("cmd", "geofence")  # the two that may drive
 }
 
 
