@@ -28,7 +28,7 @@ from sim.harness.faults import (
 )
 from sim.harness.ports import free_tcp_port, unique_namespace
 from sim.harness.processes import Child, console_script, send_signal, spawn, stop_all
-from swarm_agent.faults import SIM_TARGET, Fault, ProcessFault
+from swarm_agent.faults import AGENT_KEYS, SIM_TARGET, Fault, ProcessFault
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import zenoh_config
 
@@ -199,9 +199,12 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
         raise ValueError(f"unknown backend {spec.backend!r}")
     faults = parse_run_faults(spec.faults, spec.robots)
     if spec.backend == "fake-epuck" and any(
-        not isinstance(f, ProcessFault) and f.key in ("pose", "mic") for f in faults
+        not isinstance(f, ProcessFault) and f.key not in AGENT_KEYS for f in faults
     ):
-        raise ValueError("drop/delay of pose and mic needs --backend sim (the lab's senders)")
+        raise ValueError(
+            "with --backend fake-epuck only agents take drop/delay faults (obs, "
+            "plan, pose, mic): the e-puck bridge receives cmd"
+        )
     run_id = spec.run_id
     run_dir = out_dir / "runs" / run_id
     namespace = spec.namespace or unique_namespace("m", spec.case, str(spec.run))
