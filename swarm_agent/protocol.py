@@ -129,7 +129,7 @@ class ObsBatch(Message, frozen=True, kw_only=True):
     def __post_init__(self) -> None:
         if not len(self.t) == len(self.x) == len(self.y) == len(self.spl):
             raise ValueError("obs columns differ in length")
-        if not all(
+        if not math.isfinite(self.stamp) or not all(
             math.isfinite(value)
             for column in (self.t, self.x, self.y, self.spl)
             for value in column
@@ -232,6 +232,9 @@ class Proximity(Message, frozen=True, kw_only=True):
     values: list[int]
     ambient: list[int] = []
 
+    def __post_init__(self) -> None:
+        _require_finite("proximity", self.t)
+
 
 LinkPhase = Literal["connecting", "up", "down"]
 
@@ -275,6 +278,10 @@ class MissionState(Message, frozen=True, kw_only=True):
     t: float
     who: int | None = None
     reason: str = ""
+
+    def __post_init__(self) -> None:
+        # An agent on the wall clock takes ``now - t`` as its mission start.
+        _require_finite("mission state", self.t)
 
 
 class Clock(Message, frozen=True, kw_only=True):
@@ -449,9 +456,10 @@ class EdgeDecoder(Generic[M]):
         self._drops = drops
 
     def decode(self, key: str, payload: bytes) -> M | None:
+        # msgspec raises RecursionError for arrays nested ~1000 deep, even in an ignored field.
         try:
             message = self._decoder.decode(payload)
-        except (msgspec.DecodeError, msgspec.ValidationError) as error:
+        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError) as error:
             self._drops.drop(key, f"{self.message_type.__name__}: {error}")
             return None
         if message.version != PROTOCOL_VERSION:

@@ -27,6 +27,7 @@ from swarm_agent.protocol import (
     ObsBatch,
     Plan,
     Pose,
+    Proximity,
     check_namespace,
     encode,
 )
@@ -139,6 +140,14 @@ BAD_PAYLOADS: list[tuple[str, type[Message], bytes]] = [
     ("clock t NaN", Clock, _raw({"version": 1, "t": math.nan, "tick": 3, "lockstep": True})),
     ("clock t inf", Clock, _raw({"version": 1, "t": math.inf, "tick": 3, "lockstep": True})),
     ("clock t negative", Clock, _raw({"version": 1, "t": -0.5, "tick": 3, "lockstep": True})),
+    # Found by fuzzing (tests/unit/test_fuzz_protocol.py): these were accepted or raised.
+    # An agent on the wall clock takes now - MissionState.t as its mission start.
+    ("mission t inf", MissionState, _raw({"version": 1, "phase": "running", "t": math.inf})),
+    ("mission t NaN", MissionState, _raw({"version": 1, "phase": "aborted", "t": math.nan})),
+    ("proximity t NaN", Proximity, _raw({"version": 1, "t": math.nan, "values": [1] * 8})),
+    ("obs stamp NaN", ObsBatch, _raw(obs_fields(stamp=math.nan))),
+    # msgspec raised RecursionError skipping an unknown field of arrays nested 1000 deep.
+    ("nested unknown field", Pose, _raw({**_POSE, "z": None})[:-1] + b"\x91" * 1000 + b"\xc0"),
 ]
 
 
