@@ -15,8 +15,14 @@ from typing import Any
 
 import msgspec
 import msgspec.inspect as mi
-from hypothesis import settings
+from hypothesis import assume, settings
 from hypothesis import strategies as st
+
+from swarm_agent.protocol import MESSAGE_TYPES, PROTOCOL_VERSION, Belief, Clock, Message, ObsBatch
+
+MESSAGE_TYPE_LIST: list[type[Message]] = sorted(
+    set(MESSAGE_TYPES.values()), key=lambda t: t.__name__
+)
 
 # MessagePack integers: what any sender on the wire can put in an integer field.
 INT_MIN = -(2**63)
@@ -30,12 +36,14 @@ NASTY_INTS: tuple[int, ...] = (0, -1, 1, 4095, 4096, 9999, 10_000, INT_MIN, INT_
 __all__ = [
     "INT_MAX",
     "INT_MIN",
+    "MESSAGE_TYPE_LIST",
     "any_value",
     "budget",
     "fields_of",
     "mutated_bytes",
     "one_line",
     "toml_scalars",
+    "valid_messages",
     "values_for",
 ]
 
@@ -187,3 +195,26 @@ def mutated_bytes(draw: st.DrawFn, payload: bytes) -> bytes:
         elif op == "append":
             data += draw(st.binary(min_size=1, max_size=8))
     return bytes(data)
+
+
+@st.composite
+def valid_messages(draw: st.DrawFn) -> Message:
+    """A message any correct sender could send: every field within its type."""
+    message_type = draw(st.sampled_from(MESSAGE_TYPE_LIST))
+    fields = draw(fields_of(message_type, nasty=False))
+    fields["version"] = PROTOCOL_VERSION
+    if message_type is ObsBatch:
+        n = min(len(fields[c]) for c in ("t", "x", "y", "spl"))
+        for column in ("t", "x", "y", "spl"):
+            fields[column] = fields[column][:n]
+    if message_type is Belief:
+        fields["nx"], fields["ny"] = draw(st.integers(2, 4)), draw(st.integers(2, 4))
+        size = fields["nx"] * fields["ny"]
+        grid = st.lists(st.floats(), min_size=size, max_size=size)
+        fields["mean_db"], fields["std_db"] = draw(grid), draw(grid)
+        for low, high in (("x_min", "x_max"), ("y_min", "y_max")):
+            fields[low], fields[high] = sorted((fields[low], fields[high]))
+            assume(fields[low] < fields[high])
+    if message_type is Clock:
+        fields["t"] = abs(fields["t"])
+    return msgspec.convert(fields, message_type)

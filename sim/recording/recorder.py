@@ -82,7 +82,7 @@ class Recorder:
     def _check_final(self, payload: bytes) -> None:
         try:
             phase = self._mission_decoder.decode(payload).phase
-        except (msgspec.DecodeError, msgspec.ValidationError):
+        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError):
             return  # the writer counts and logs it
         if phase in FINAL_PHASES:
             self.final_phase = phase

@@ -12,6 +12,7 @@ get a channel of their own per key with the schema ``Liveliness`` ({"kind": "put
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from dataclasses import dataclass
 from typing import IO, Any
@@ -27,7 +28,7 @@ from sim.recording.schemas import (
     schema_bytes,
 )
 from swarm_agent import __version__
-from swarm_agent.protocol import DropCounter, EdgeDecoder, Message
+from swarm_agent.protocol import Belief, DropCounter, EdgeDecoder, Message
 
 log = logging.getLogger("recording")
 
@@ -111,6 +112,9 @@ class RecordingWriter:
         message = decoder.decode(key, payload)
         if message is None:
             return False
+        if not _json_safe(message):
+            self.drops.drop(key, "Belief: a NaN or infinite grid value has no JSON form")
+            return False
         channel = self._channel(key, message_type.__name__, message_schema(message_type))
         self._add(channel, key, log_time_ns, self._json.encode(message))
         return True
@@ -127,3 +131,11 @@ class RecordingWriter:
         if not self.finished:
             self._writer.finish()
             self.finished = True
+
+
+def _json_safe(message: Message) -> bool:
+    """False for a belief whose grid holds NaN or an infinity, which the edge lets through:
+    JSON would write null, against the schema, and the file would no longer read back."""
+    if isinstance(message, Belief):
+        return all(math.isfinite(v) for v in (*message.mean_db, *message.std_db))
+    return True

@@ -12,13 +12,20 @@ from typing import Any
 
 import msgspec
 import pytest
-from fuzzing import any_value, budget, fields_of, mutated_bytes, one_line
+from fuzzing import (
+    MESSAGE_TYPE_LIST,
+    any_value,
+    budget,
+    fields_of,
+    mutated_bytes,
+    one_line,
+    valid_messages,
+)
 from helpers import example_messages
-from hypothesis import assume, given
+from hypothesis import given
 from hypothesis import strategies as st
 
 from swarm_agent.protocol import (
-    MESSAGE_TYPES,
     PROTOCOL_VERSION,
     Belief,
     Clock,
@@ -31,7 +38,7 @@ from swarm_agent.protocol import (
 )
 
 KEY = "swarm/fuzz/robot/3/any"
-TYPES: list[type[Message]] = sorted(set(MESSAGE_TYPES.values()), key=lambda t: t.__name__)
+TYPES = MESSAGE_TYPE_LIST
 EXAMPLES: list[Message] = example_messages()
 
 # Lists a sender may fill with NaN on purpose (docs/protocol.md: a belief is dropped for a
@@ -108,29 +115,6 @@ def check_invariants(message: Message) -> None:
 
 
 # -- valid messages round-trip -------------------------------------------------------------
-
-
-@st.composite
-def valid_messages(draw: st.DrawFn) -> Message:
-    """A message any correct sender could send: every field within its type."""
-    message_type = draw(st.sampled_from(TYPES))
-    fields = draw(fields_of(message_type, nasty=False))
-    fields["version"] = PROTOCOL_VERSION
-    if message_type is ObsBatch:
-        n = min(len(fields[c]) for c in ("t", "x", "y", "spl"))
-        for column in ("t", "x", "y", "spl"):
-            fields[column] = fields[column][:n]
-    if message_type is Belief:
-        fields["nx"], fields["ny"] = draw(st.integers(2, 4)), draw(st.integers(2, 4))
-        size = fields["nx"] * fields["ny"]
-        grid = st.lists(st.floats(), min_size=size, max_size=size)
-        fields["mean_db"], fields["std_db"] = draw(grid), draw(grid)
-        for low, high in (("x_min", "x_max"), ("y_min", "y_max")):
-            fields[low], fields[high] = sorted((fields[low], fields[high]))
-            assume(fields[low] < fields[high])
-    if message_type is Clock:
-        fields["t"] = abs(fields["t"])
-    return msgspec.convert(fields, message_type)
 
 
 @given(valid_messages())

@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import logging
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -135,6 +136,31 @@ def test_the_writer_round_trips_through_the_mcap_reader() -> None:
     assert dict(reader.iter_metadata().__next__().metadata) == {"namespace": "unit"}
 
 
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_a_belief_json_cannot_hold_is_skipped_and_the_file_still_reads(
+    tmp_path: Path, bad: float
+) -> None:
+    """Found by fuzzing: the edge lets NaN through in a belief grid, JSON wrote it as null,
+    and read_recording then failed on the whole file."""
+    keys = Keys("unit")
+    belief = Belief(
+        robot=0, seq=1, t=1.0, x_min=-1.0, x_max=1.0, y_min=-1.0, y_max=1.0, nx=2, ny=2,
+        mean_db=[1.0, 2.0, 3.0, 4.0], std_db=[0.1, bad, 0.1, 0.1],
+    )  # fmt: skip
+    path = tmp_path / "recording.mcap"
+    drops = DropCounter(logging.getLogger("test"))
+    with path.open("wb") as stream:
+        writer = RecordingWriter(stream, drops=drops)
+        assert not writer.write(keys.belief(0), 1, encode(belief))
+        assert writer.write(
+            keys.belief(0), 2, encode(msgspec.structs.replace(belief, seq=2, std_db=[0.1] * 4))
+        )
+        writer.finish()
+    assert drops.counts == {keys.belief(0): 1}
+    recording = read_recording(path)
+    assert [b.seq for b in recording.beliefs[0]] == [2]
+
+
 def test_the_recorder_queues_on_zenohs_thread_and_writes_everything_at_close(
     tmp_path: Path,
 ) -> None:
@@ -161,6 +187,24 @@ def test_the_recorder_queues_on_zenohs_thread_and_writes_everything_at_close(
     assert [kind for _, _, kind in recording.liveliness] == ["put", "delete"]
     assert recording.final == MissionState(phase="timeout", t=40.0)
     assert recording.decoded == 2004
+
+
+def test_a_deeply_nested_mission_payload_does_not_escape_the_recorder_callback(
+    tmp_path: Path,
+) -> None:
+    """msgspec raises RecursionError (not DecodeError) for arrays nested ~1000 deep; on
+    Zenoh's thread that escaped Recorder.on_payload."""
+    keys = Keys("nested")
+    payload = msgspec.msgpack.encode({"phase": "found", "t": 1.0, "z": None})[:-1]
+    payload += b"\x91" * 1000 + b"\xc0"
+    with (tmp_path / "nested.mcap").open("wb") as stream:
+        writer = RecordingWriter(stream)
+        recorder = Recorder(keys, writer)
+        recorder.on_payload(keys.mission, payload)
+        assert recorder.final_phase is None
+        recorder.start()
+        recorder.close()
+    assert writer.drops.counts == {keys.mission: 1}
 
 
 def test_recorder_throughput_callback_and_writer(tmp_path: Path) -> None:
