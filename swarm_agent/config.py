@@ -8,6 +8,7 @@ the field, e.g. ``demo.toml: agent.nominal_speed_mps: expected a number, got a s
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from pathlib import Path
@@ -282,7 +283,7 @@ class MissionFile(_Section, frozen=True):
 
 
 _PATH_RE = re.compile(r" - at `\$(?P<path>[^`]*)`$")
-_UNKNOWN_RE = re.compile(r"^Object contains unknown field `(?P<name>[^`]+)`")
+_UNKNOWN_RE = re.compile(r"^Object contains unknown field `(?P<name>[^`]*)`")
 _MISSING_RE = re.compile(r"^Object missing required field `(?P<name>[^`]+)`")
 _ENUM_RE = re.compile(r"^Invalid enum value (?P<value>.+)$")
 
@@ -329,6 +330,7 @@ def explain(
     missing = _MISSING_RE.match(problem)
     if unknown:
         name = unknown.group("name")
+        name = name if name.isprintable() and name else repr(name)  # TOML keys may be "" or "\n"
         field = f"{path}.{name}" if path and path != "(top level)" else name
         return ConfigError(field, "unknown key", source=source)
     if missing:
@@ -354,8 +356,23 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
         mission = msgspec.convert(data, MissionFile, strict=True)
     except msgspec.ValidationError as error:
         raise explain(error, source=source) from None
+    _check_finite(mission, "", source)
     _check_source(mission.source, source)
     return mission
+
+
+def _check_finite(value: Any, path: str, source: str | None) -> None:
+    """Reject the NaN and infinities TOML allows: no setting means anything with them.
+    ``[algorithms]`` tables are left to each algorithm's ``Params``."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(path, f"{value} is not a finite number", source=source)
+    if isinstance(value, msgspec.Struct):
+        for name in value.__struct_fields__:
+            if path or name != "algorithms":
+                _check_finite(getattr(value, name), f"{path}.{name}" if path else name, source)
+    elif isinstance(value, list | tuple):
+        for index, item in enumerate(value):
+            _check_finite(item, f"{path}[{index}]", source)
 
 
 def _check_source(settings: Source, source: str | None) -> None:
@@ -384,6 +401,9 @@ def load_mission(path: str | Path) -> MissionFile:
         text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise ConfigError("mission file", f"cannot read {path}: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        problem = f"not UTF-8 text: {error.reason} at byte {error.start}"
+        raise ConfigError("mission file", problem, source=str(path)) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
@@ -407,6 +427,8 @@ def _resolve_files(mission: MissionFile, path: Path) -> MissionFile:
         raise ConfigError(
             "source.measured_csv", f"cannot read {csv_path}: {error.strerror}", source=str(path)
         ) from None
+    except ValueError as error:  # a NUL character in the name
+        raise ConfigError("source.measured_csv", f"{error}", source=str(path)) from None
     return replace(mission, source=replace(mission.source, measured_csv=str(csv_path)))
 
 

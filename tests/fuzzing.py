@@ -11,6 +11,7 @@ The budget is the Hypothesis profile loaded in ``tests/conftest.py`` (docs/fuzzi
 from __future__ import annotations
 
 import datetime
+import functools
 from typing import Any
 
 import msgspec
@@ -42,6 +43,7 @@ __all__ = [
     "fields_of",
     "mutated_bytes",
     "one_line",
+    "struct_info",
     "toml_scalars",
     "valid_messages",
     "values_for",
@@ -80,8 +82,27 @@ def _ints(info: mi.IntType, nasty: bool) -> st.SearchStrategy[int]:
     return st.integers(low, high)
 
 
+_STRATEGIES: dict[tuple[int, bool, int], tuple[mi.Type, st.SearchStrategy[Any]]] = {}
+
+
+@functools.cache
+def struct_info(struct: type[msgspec.Struct]) -> mi.StructType:
+    info = mi.type_info(struct)
+    assert isinstance(info, mi.StructType)
+    return info
+
+
 def values_for(info: mi.Type, *, nasty: bool, max_list: int = 6) -> st.SearchStrategy[Any]:
-    """Builtin values (dicts, lists, scalars) of the shape ``info`` describes."""
+    """Builtin values (dicts, lists, scalars) of the shape ``info`` describes (built once
+    per type: building strategies on every draw made the fuzz tests ten times slower)."""
+    key = (id(info), nasty, max_list)
+    hit = _STRATEGIES.get(key)
+    if hit is None or hit[0] is not info:
+        hit = _STRATEGIES[key] = (info, _values_for(info, nasty, max_list))
+    return hit[1]
+
+
+def _values_for(info: mi.Type, nasty: bool, max_list: int) -> st.SearchStrategy[Any]:
     if isinstance(info, mi.FloatType):
         return _floats(info, nasty)
     if isinstance(info, mi.IntType):
@@ -125,8 +146,7 @@ def fields_of(
 ) -> dict[str, Any]:
     """A field-name -> value map for ``struct``: every required field, some optional ones;
     with ``nasty`` also missing required fields and unknown ones."""
-    info = mi.type_info(struct)
-    assert isinstance(info, mi.StructType)
+    info = struct_info(struct)
     out: dict[str, Any] = {}
     for field in info.fields:
         keep = field.required or draw(st.booleans())

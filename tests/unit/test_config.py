@@ -130,6 +130,16 @@ BAD_FILES = [
      "cases[0].start", "middle"),
     ("bad noise enum", '[source]\nnoise = "loud"\n', "source.noise", "loud"),
     ("bad clock enum", '[sim]\nclock = "fast"\n', "sim.clock", "fast"),
+    # Found by fuzzing (test_fuzz_config.py): TOML's nan and inf were accepted, an empty or
+    # multi-line quoted key made a message with no key or on two lines.
+    ("NaN bound", "[arena]\nx_min = nan\n", "arena.x_min", "finite"),
+    ("inf time limit", "[mission]\ntime_limit_s = inf\n", "mission.time_limit_s", "finite"),
+    ("NaN point", "[source]\nposition = [0.0, -nan]\n", "source.position[1]", "finite"),
+    ("inf start", GOOD_CASE.replace("[0.0, 0.0]", "[inf, 0.0]"), "cases[0].start[0]", "finite"),
+    ("empty key", '[mission]\n"" = 1\n', "mission.''", "unknown"),
+    ("newline key", '[mission]\n"a\\nb" = 1\n', "mission.'a\\nb'", "unknown"),
+    ("NUL in csv name", '[source]\nkind = "measured"\nmeasured_csv = "a\\u0000.csv"\n',
+     "source.measured_csv", "null"),
 ]  # fmt: skip
 
 
@@ -163,6 +173,16 @@ def test_invalid_toml_is_one_line(tmp_path: Path, text: str) -> None:
     error = _load_error(tmp_path, text)
     assert error.field == "mission file"
     assert "TOML" in error.problem
+
+
+def test_a_file_that_is_not_utf8_is_a_config_error(tmp_path: Path) -> None:
+    """Found by fuzzing: UnicodeDecodeError escaped load_mission."""
+    path = tmp_path / "mission.toml"
+    path.write_bytes(b"[mission]\nname = '\xff'\n")
+    with pytest.raises(ConfigError) as info:
+        load_mission(path)
+    assert info.value.field == "mission file"
+    assert "UTF-8" in str(info.value) and "\n" not in str(info.value)
 
 
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
