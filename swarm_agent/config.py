@@ -283,7 +283,7 @@ class MissionFile(_Section, frozen=True):
 
 
 _PATH_RE = re.compile(r" - at `\$(?P<path>[^`]*)`$")
-_UNKNOWN_RE = re.compile(r"^Object contains unknown field `(?P<name>[^`]*)`")
+_UNKNOWN_RE = re.compile(r"^Object contains unknown field `(?P<name>.*)`$", re.DOTALL)
 _MISSING_RE = re.compile(r"^Object missing required field `(?P<name>[^`]+)`")
 _ENUM_RE = re.compile(r"^Invalid enum value (?P<value>.+)$")
 

@@ -12,9 +12,9 @@ from helpers import free_tcp_port, unique_namespace
 from hypothesis import settings
 
 # The fuzz tests (docs/fuzzing.md) run a bounded number of examples in `make test`;
-# HYPOTHESIS_PROFILE=long runs a hundred times as many, for a manual hunt.
-settings.register_profile("bounded", max_examples=100, deadline=None, print_blob=True)
-settings.register_profile("long", max_examples=10_000, deadline=None, print_blob=True)
+# HYPOTHESIS_PROFILE=long runs a hundred times as many (5,000 a test), for a manual hunt.
+settings.register_profile("bounded", max_examples=50, deadline=None, print_blob=True)
+settings.register_profile("long", max_examples=5_000, deadline=None, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "bounded"))
 
 

@@ -11,7 +11,6 @@ The budget is the Hypothesis profile loaded in ``tests/conftest.py`` (docs/fuzzi
 from __future__ import annotations
 
 import datetime
-import functools
 from typing import Any
 
 import msgspec
@@ -52,7 +51,9 @@ __all__ = [
 
 def budget(share: float) -> settings:
     """``share`` of the loaded profile's examples, for a test run once per type or case."""
-    return settings(max_examples=max(10, round(settings.default.max_examples * share)))
+    loaded = settings.default
+    assert loaded is not None, "tests/conftest.py loads a profile"
+    return settings(max_examples=max(10, round(loaded.max_examples * share)))
 
 
 def one_line(text: str) -> bool:
@@ -63,13 +64,14 @@ def one_line(text: str) -> bool:
 def _floats(info: mi.FloatType, nasty: bool) -> st.SearchStrategy[float]:
     if nasty:
         return st.floats() | st.sampled_from(NASTY_FLOATS)
-    bounds = {
-        "min_value": info.ge if info.ge is not None else info.gt,
-        "max_value": info.le if info.le is not None else info.lt,
-        "exclude_min": info.gt is not None,
-        "exclude_max": info.lt is not None,
-    }
-    return st.floats(allow_nan=False, allow_infinity=False, **bounds)
+    return st.floats(
+        min_value=info.ge if info.ge is not None else info.gt,
+        max_value=info.le if info.le is not None else info.lt,
+        exclude_min=info.gt is not None,
+        exclude_max=info.lt is not None,
+        allow_nan=False,
+        allow_infinity=False,
+    )
 
 
 def _ints(info: mi.IntType, nasty: bool) -> st.SearchStrategy[int]:
@@ -85,10 +87,16 @@ def _ints(info: mi.IntType, nasty: bool) -> st.SearchStrategy[int]:
 _STRATEGIES: dict[tuple[int, bool, int], tuple[mi.Type, st.SearchStrategy[Any]]] = {}
 
 
-@functools.cache
+_STRUCTS: dict[type[msgspec.Struct], mi.StructType] = {}
+
+
 def struct_info(struct: type[msgspec.Struct]) -> mi.StructType:
-    info = mi.type_info(struct)
-    assert isinstance(info, mi.StructType)
+    """``msgspec.inspect.type_info`` of a Struct, computed once (strategies key on it)."""
+    info = _STRUCTS.get(struct)
+    if info is None:
+        found = mi.type_info(struct)
+        assert isinstance(found, mi.StructType)
+        info = _STRUCTS[struct] = found
     return info
 
 

@@ -137,6 +137,7 @@ BAD_FILES = [
     ("NaN point", "[source]\nposition = [0.0, -nan]\n", "source.position[1]", "finite"),
     ("inf start", GOOD_CASE.replace("[0.0, 0.0]", "[inf, 0.0]"), "cases[0].start[0]", "finite"),
     ("empty key", '[mission]\n"" = 1\n', "mission.''", "unknown"),
+    ("backtick key", '[mission]\n"a`b" = 1\n', "mission.a`b", "unknown"),
     ("newline key", '[mission]\n"a\\nb" = 1\n', "mission.'a\\nb'", "unknown"),
     ("NUL in csv name", '[source]\nkind = "measured"\nmeasured_csv = "a\\u0000.csv"\n',
      "source.measured_csv", "null"),

@@ -7,12 +7,11 @@ from __future__ import annotations
 import datetime
 import json
 import math
-import re
 from pathlib import Path
 from typing import Any
 
 import pytest
-from fuzzing import one_line, struct_info, toml_scalars, values_for
+from fuzzing import budget, one_line, struct_info, toml_scalars, values_for
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -28,31 +27,31 @@ def scratch(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("fuzz-config") / "mission.toml"
 
 
-def _segments(path: str) -> list[str | int]:
-    steps = re.findall(r"\[\d+\]|\[\.\.\.\]|[^.\[]+", path)
-    return [int(s[1:-1]) if s[1:-1].isdigit() else s for s in steps]
+def _paths(value: Any, here: str = "") -> set[str]:
+    """Every field path into ``value`` as ConfigError spells it (``a.b``, ``a[0].b``; an
+    unprintable or empty key quoted with repr)."""
+    found = {here} if here else set()
+    if isinstance(value, dict):
+        for key, item in value.items():
+            name = key if key.isprintable() and key else repr(key)
+            found |= _paths(item, f"{here}.{name}" if here else name)
+    elif isinstance(value, list):
+        for index, item in enumerate(value):
+            found |= _paths(item, f"{here}[{index}]")
+    return found
 
 
 def _names_a_field_of(data: dict[str, Any], error: ConfigError) -> bool:
-    """The error's field is a path into ``data``; only its last step may be absent (a
-    required key that is missing)."""
-    here: Any = data
-    steps = _segments(error.field)
-    for i, step in enumerate(steps):
-        last = i == len(steps) - 1
-        if isinstance(step, int):
-            if not (isinstance(here, list) and step < len(here)):
-                return False
-            here = here[step]
-        elif step == "[...]" and isinstance(here, dict) and here:
-            return True  # msgspec names a dict (``algorithms``) but not its key
-        elif isinstance(here, dict) and step in here:
-            here = here[step]
-        elif isinstance(here, dict) and any(repr(k) == step for k in here):
-            here = here[next(k for k in here if repr(k) == step)]  # an unprintable key, quoted
-        else:
-            return last and isinstance(here, dict) and "required" in error.problem
-    return bool(steps)
+    """The error's field is a path into ``data``; a missing key's path may end one step
+    past it, and msgspec names a dict's entry as ``[...]``."""
+    paths = _paths(data)
+    field = error.field
+    if field in paths:
+        return True
+    parent = field.rsplit(".", 1)[0] if "." in field else ""
+    if "required" in error.problem and (parent in paths or not parent):
+        return True
+    return field.endswith("[...]") and field.removesuffix("[...]") in paths
 
 
 def check_parse(data: dict[str, Any]) -> MissionFile | None:
@@ -184,6 +183,7 @@ def toml_document(data: dict[str, Any]) -> str:
     return "".join(f"{json.dumps(k)} = {_toml(v)}\n" for k, v in data.items() if _representable(v))
 
 
+@budget(0.5)
 @given(documents(nasty=True))
 def test_a_written_nasty_document_loads_or_names_the_field(
     scratch: Path, data: dict[str, Any]

@@ -19,6 +19,7 @@ from fuzzing import (
     fields_of,
     mutated_bytes,
     one_line,
+    struct_info,
     valid_messages,
 )
 from helpers import example_messages
@@ -174,7 +175,7 @@ def test_a_message_on_the_wrong_key_is_dropped_or_valid(
     if message_type is not type(message):
         # Only a type whose required fields the other happens to carry can accept it.
         assert decoded is None or set(type(message).__struct_fields__) >= {
-            f.name for f in msgspec.inspect.type_info(message_type).fields if f.required
+            f.name for f in struct_info(message_type).fields if f.required
         }
 
 
