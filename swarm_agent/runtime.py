@@ -122,7 +122,7 @@ class AgentNode:
         if not simulated_clock:
             core.mission_timeout_s = MISSION_SILENCE_S
         self._session: Any = None
-        self._fetches: queue.SimpleQueue[list[Gap]] = queue.SimpleQueue()
+        self._fetches: queue.SimpleQueue[list[str]] = queue.SimpleQueue()
         self._fetched_at: dict[Gap, float] = {}
         self._obs_decoder = EdgeDecoder(ObsBatch, self.drops)
         self._plan_decoder = EdgeDecoder(Plan, self.drops)
@@ -261,19 +261,26 @@ class AgentNode:
         if due:
             for gap in due:
                 self._fetched_at[gap] = now
-            self._fetches.put(due)
+            self.core.stats.gaps_requested += len(due)
+            self._fetches.put(
+                [
+                    f"{self.keys.history(g.robot, g.leaf)}?{range_parameters(g.first, g.stop)}"
+                    for g in due
+                ]
+            )
+
+    def _request_everything(self) -> None:
+        """Ask for every batch the swarm holds: a peer just became reachable, and it may
+        hold what the peers reached before did not (a restart's recovery goes on here)."""
+        self._fetches.put([f"{self.keys.history('*', 'obs')}?{range_parameters(0, None)}"])
 
     def _fetch_loop(self) -> None:
         while not self.stop.is_set():
             try:
-                gaps = self._fetches.get(timeout=0.5)
+                selectors = self._fetches.get(timeout=0.5)
             except queue.Empty:
                 continue
-            for gap in gaps:
-                selector = (
-                    f"{self.keys.history(gap.robot, gap.leaf)}?"
-                    f"{range_parameters(gap.first, gap.stop)}"
-                )
+            for selector in selectors:
                 try:
                     self._session.get(
                         selector,
@@ -283,7 +290,6 @@ class AgentNode:
                     )
                 except Exception:  # a closing session
                     return
-                self.core.stats.gaps_requested += 1
 
     def _recover(self, session: Any) -> None:
         """Before joining, take in everything the swarm observed so far.
@@ -333,6 +339,8 @@ class AgentNode:
             with self._arrived:
                 self.core.on_peer_joined(robot)
             log.info("peer %d joined (%d peers)", robot, len(self._peers))
+            if self._session is not None:
+                self._request_everything()
 
     def _on_leave(self, key: str) -> None:
         robot = self.keys.robot_id_of(key)

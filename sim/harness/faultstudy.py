@@ -28,25 +28,28 @@ from swarm_agent.errors import ConfigError
 
 log = logging.getLogger("swarm_mission")
 
-# (name, faults, clock): "kill the finder" targets robot 3, which finds the source in
-# most fault-free C1 runs of the paper's mission file.
-SCENARIOS: tuple[tuple[str, tuple[str, ...], str | None], ...] = (
-    ("none", (), None),
-    ("kill:1@10", ("kill:1@10",), None),
-    ("kill:3@5", ("kill:3@5",), None),
-    ("stop:3@5", ("stop:3@5",), None),
-    ("restart:1@5", ("restart:1@5",), None),
-    ("restart:1@5 realtime", ("restart:1@5",), "realtime"),
-    ("drop:obs=0.2", ("drop:obs=0.2",), None),
-    ("drop:obs=0.5", ("drop:obs=0.5",), None),
-    ("drop:plan=0.2", ("drop:plan=0.2",), None),
-    ("drop:pose=0.2", ("drop:pose=0.2",), None),
-    ("drop:mic=0.2", ("drop:mic=0.2",), None),
-    ("drop:cmd=0.2", ("drop:cmd=0.2",), None),
-    ("delay:obs=100", ("delay:obs=100",), None),
-    ("delay:pose=20", ("delay:pose=20",), None),
-    ("kill:sim@5", ("kill:sim@5",), None),
-    ("stop:sim@5", ("stop:sim@5",), None),
+# (name, faults, clock, long case): "kill the finder" targets robot 3, which finds the
+# source in most fault-free C1 runs of the paper's mission file. Scenarios marked for the
+# long case (--long-case, C3 by default) need a mission that lasts past the fault, or, in
+# real time, past a new agent's start-up.
+SCENARIOS: tuple[tuple[str, tuple[str, ...], str | None, bool], ...] = (
+    ("none", (), None, False),
+    ("kill:1@10", ("kill:1@10",), None, False),
+    ("kill:1@10 long case", ("kill:1@10",), None, True),
+    ("kill:3@5", ("kill:3@5",), None, False),
+    ("stop:3@5", ("stop:3@5",), None, False),
+    ("restart:1@5", ("restart:1@5",), None, False),
+    ("restart:1@5 realtime long case", ("restart:1@5",), "realtime", True),
+    ("drop:obs=0.2", ("drop:obs=0.2",), None, False),
+    ("drop:obs=0.5", ("drop:obs=0.5",), None, False),
+    ("drop:plan=0.2", ("drop:plan=0.2",), None, False),
+    ("drop:pose=0.2", ("drop:pose=0.2",), None, False),
+    ("drop:mic=0.2", ("drop:mic=0.2",), None, False),
+    ("drop:cmd=0.2", ("drop:cmd=0.2",), None, False),
+    ("delay:obs=100", ("delay:obs=100",), None, False),
+    ("delay:pose=20", ("delay:pose=20",), None, False),
+    ("kill:sim@5", ("kill:sim@5",), None, False),
+    ("stop:sim@5", ("stop:sim@5",), None, False),
 )
 
 
@@ -57,12 +60,15 @@ def add_parsers(commands: Any) -> None:
         description=(
             "Run CONFIG's CASE with ALGORITHM --runs times per fault scenario (none, kill, "
             "stop, restart, drop, delay, dead simulator) and write DIR/faults.md and "
-            "DIR/faults.json. Scenarios: " + ", ".join(name for name, _, _ in SCENARIOS)
+            "DIR/faults.json. Scenarios: " + ", ".join(name for name, *_ in SCENARIOS)
         ),
     )
     study.set_defaults(func=faults_command)
     study.add_argument("config", type=Path, help="mission file (TOML)")
     study.add_argument("--case", default="C1", help="case to run (default: C1)")
+    study.add_argument(
+        "--long-case", default="C3", help="case of the scenarios that need a long mission (C3)"
+    )
     study.add_argument("--algorithm", default="bs-p", help="algorithm (default: bs-p)")
     study.add_argument("--noise", help="noise variant (default: the file's)")
     study.add_argument("--runs", type=int, default=5, help="runs per scenario (default: 5)")
@@ -76,8 +82,8 @@ def add_parsers(commands: Any) -> None:
 def faults_command(args: argparse.Namespace) -> int:
     mission = load_mission(args.config)
     campaign.check_algorithm(args.algorithm, mission, "--algorithm")
-    case = mission.case(args.case) if mission.cases else None
-    known = {name for name, _, _ in SCENARIOS}
+    cases = {c: mission.case(c) if mission.cases else None for c in (args.case, args.long_case)}
+    known = {name for name, *_ in SCENARIOS}
     for name in args.only:
         if name not in known:
             raise ConfigError("--only", f"no scenario {name!r}; known: {', '.join(sorted(known))}")
@@ -86,13 +92,15 @@ def faults_command(args: argparse.Namespace) -> int:
     stop = threading.Event()
     stop_on_signals(stop, log, "stopping the current run and every process")
     rows = []
-    for name, faults, clock in SCENARIOS:
+    for name, faults, clock, long_case in SCENARIOS:
         if (args.only and name not in args.only) or stop.is_set():
             continue
+        case_name = args.long_case if long_case else args.case
+        case = cases[case_name]
         specs = [
             RunSpec(
                 config=args.config.resolve(),
-                case=args.case,
+                case=case_name,
                 run=index,
                 seed=mission.mission.seed + index,
                 algorithm=args.algorithm,
@@ -109,7 +117,7 @@ def faults_command(args: argparse.Namespace) -> int:
         out = args.out / name.replace(" ", "-").replace(":", "-").replace("@", "-at-")
         out.mkdir(parents=True, exist_ok=True)
         results = campaign.execute(specs, mission, out, stop, results=campaign.read_results(out))
-        rows.append(scenario_row(name, results))
+        rows.append(scenario_row(name, case_name, results))
     (args.out / "faults.json").write_text(json.dumps(rows, indent=2) + "\n")
     (args.out / "faults.md").write_text(format_rows(rows) + "\n")
     print(format_rows(rows))
@@ -173,7 +181,7 @@ def catch_up_s(recording: Path, robot: int, after_wall: float) -> float | None:
     return None
 
 
-def scenario_row(name: str, results: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def scenario_row(name: str, case: str, results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     times = [r["mission_time_s"] for r in results if r["success"]]
     forgets = [d for r in results for d in forget_delays(r)]
     catch_ups = []
@@ -188,8 +196,12 @@ def scenario_row(name: str, results: Sequence[dict[str, Any]]) -> dict[str, Any]
                 catch_ups.append(value if value is not None else float("inf"))
             if ":sim@" in applied["fault"] and result.get("ended_wall"):
                 ends.append(result["ended_wall"] - applied["applied_wall"])
+    process_faults = [a for r in results for a in r.get("faults", []) if a.get("at_s") is not None]
     return {
         "scenario": name,
+        "case": case,
+        "applied": sum(a["applied_t"] is not None for a in process_faults),
+        "process_faults": len(process_faults),
         "runs": len(results),
         "successes": sum(bool(r["success"]) for r in results),
         "outcomes": sorted({r["outcome"] for r in results}),
@@ -208,14 +220,18 @@ def _cell(value: float | None) -> str:
 
 def format_rows(rows: Sequence[dict[str, Any]]) -> str:
     lines = [
-        "| scenario | found | outcomes | median s | peers drop plan after (max, s) "
+        "| scenario | case | applied | found | outcomes | median s "
+        "| peers drop plan after (max, s) "
         "| restarted agent caught up after (max, s) | run ended after fault (max, s) "
         "| tick timeouts | wall s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
+        total = row["process_faults"]
+        applied = f"{row['applied']}/{total}" if total else "all"
         lines.append(
-            f"| {row['scenario']} | {row['successes']}/{row['runs']} "
+            f"| {row['scenario']} | {row['case']} | {applied} "
+            f"| {row['successes']}/{row['runs']} "
             f"| {', '.join(row['outcomes'])} "
             f"| {_cell(row['median_s'])} | {_cell(row['max_forget_s'])} "
             f"| {_cell(row['max_catch_up_s'])} | {_cell(row['max_end_after_fault_s'])} "
