@@ -181,3 +181,28 @@ def test_sigint_to_mission_run_stops_everything(tmp_path: Path, namespace: str) 
     (result,) = read_json(out / "results.json")
     assert result["outcome"] == "aborted"
     assert not result["success"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "field"),
+    [
+        (["swarm-mission", "run", "{config}", "--fault", "kill:9@3"], "--fault"),
+        (["swarm-mission", "run", "{config}", "--fault", "explode:1@3"], "--fault"),
+        (["swarm-agent", "--id", "0", "--net-fault", "kill:1@3", "--no-multicast"], "--net-fault"),
+        (["swarm-sim", "--net-fault", "drop:obs=0.2", "--no-multicast"], "--net-fault"),
+        (
+            ["swarm-agent", "--id", "0", "--net-fault", "drop:obs=2", "--no-multicast"],
+            "--net-fault",
+        ),
+    ],
+    ids=["robot-outside-team", "unknown-fault", "agent-process-fault", "sim-obs", "fraction"],
+)
+def test_a_bad_fault_exits_2_with_one_line(tmp_path: Path, argv: list[str], field: str) -> None:
+    config = write_mission(tmp_path / "mission.toml")
+    command = [script(argv[0]), *(a.replace("{config}", str(config)) for a in argv[1:])]
+    result = run_script([*command, "--out", str(tmp_path / "out")] if "run" in argv else command,
+                        timeout=60, cwd=tmp_path)  # fmt: skip
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and field in lines[0], result.stderr
+    assert not (tmp_path / "out" / "results.json").exists()
