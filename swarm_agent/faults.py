@@ -6,6 +6,7 @@ One syntax everywhere (``swarm-mission run --fault``, ``mission.faults``, and th
 * ``kill:ROBOT@T``, ``stop:ROBOT@T``, ``restart:ROBOT@T``: SIGKILL, SIGSTOP or start
   again (killing it first if it runs) robot ROBOT's agent at mission time T seconds;
 * ``kill:sim@T``, ``stop:sim@T``: the same to the simulator (or the lab supervisor);
+* ``kill:bridge@T``, ``stop:bridge@T``: the same to the e-puck bridge (fake-epuck runs);
 * ``drop:KEY=P``: lose a fraction P (0..1) of the messages on KEY;
 * ``delay:KEY=MS``: deliver every message on KEY MS milliseconds late.
 
@@ -36,6 +37,7 @@ AGENT_KEYS = ("obs", "plan", "pose", "mic")
 SIM_KEYS = ("cmd",)
 LINK_KEYS = AGENT_KEYS + SIM_KEYS
 SIM_TARGET = "sim"
+BRIDGE_TARGET = "bridge"
 MAX_DELAY_MS = 10_000.0
 
 log = logging.getLogger(__name__)
@@ -56,7 +58,7 @@ class ProcessFault:
     """Something done to a process at mission time ``at_s``."""
 
     action: ProcessAction
-    target: int | Literal["sim"]
+    target: int | Literal["sim", "bridge"]
     at_s: float
 
     def __str__(self) -> str:
@@ -78,7 +80,8 @@ class LinkFault:
 Fault = ProcessFault | LinkFault
 
 _USAGE = (
-    "expected kill|stop|restart:ROBOT@T, kill|stop:sim@T, drop:KEY=P or delay:KEY=MS "
+    "expected kill|stop|restart:ROBOT@T, kill|stop:sim@T, kill|stop:bridge@T, drop:KEY=P "
+    "or delay:KEY=MS "
     f"(KEY one of {', '.join(LINK_KEYS)})"
 )
 
@@ -106,12 +109,14 @@ def parse_fault(text: str) -> Fault:
         at_s = _number(time_text, "time", fault)
         if at_s < 0:
             raise FaultSyntaxError(f"{fault!r}: time must be >= 0")
-        if target_text == SIM_TARGET:
+        if target_text in (SIM_TARGET, BRIDGE_TARGET):
             if action == "restart":
-                raise FaultSyntaxError(f"{fault!r}: the simulator cannot be restarted mid-run")
-            return ProcessFault(action, SIM_TARGET, at_s)  # type: ignore[arg-type]
+                raise FaultSyntaxError(f"{fault!r}: only an agent can be restarted mid-run")
+            return ProcessFault(action, target_text, at_s)  # type: ignore[arg-type]
         if not (target_text.isascii() and target_text.isdigit()):
-            raise FaultSyntaxError(f"{fault!r}: target {target_text!r} is not a robot id or sim")
+            raise FaultSyntaxError(
+                f"{fault!r}: target {target_text!r} is not a robot id, sim or bridge"
+            )
         return ProcessFault(action, int(target_text), at_s)  # type: ignore[arg-type]
     if action in ("drop", "delay"):
         key, eq, value_text = rest.partition("=")

@@ -379,6 +379,11 @@ class Keys:
         by every agent for obs (peers keep each other's batches), by the owner for plans."""
         return self.robot(robot, f"{leaf}/history")
 
+    def bridge(self, name: str) -> str:
+        """Liveliness token of a bridge daemon (``epuck``, ``mocap``): the supervisor aborts
+        the mission when one goes, since nobody can drive (or see) the robots then."""
+        return f"{self.prefix}/bridge/{name}"
+
     @property
     def supervisor(self) -> str:
         """Liveliness token of whoever judges the mission (``swarm-sim``, ``swarm-supervisor``):

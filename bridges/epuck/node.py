@@ -193,6 +193,7 @@ class EpuckBridge:
             )
             for link in self.links.values():
                 link.start()
+            token = session.liveliness().declare_token(keys.bridge("epuck"))
             log.info(
                 "bridging robots %s on %s at %g Hz",
                 ", ".join(f"{r}={link.address}" for r, link in self.links.items()),
@@ -227,6 +228,7 @@ class EpuckBridge:
             ]
             for subscriber in [*subscribers, alive]:
                 subscriber.undeclare()
+            token.undeclare()
         unconfirmed = [r for r, link in self.links.items() if not link.stopped_cleanly]
         if unfinished or unconfirmed:
             log.error("robots %s: stop not confirmed", sorted(set(unfinished + unconfirmed)))

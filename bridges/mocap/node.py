@@ -60,6 +60,7 @@ class MocapNode:
                 robot: session.declare_publisher(self.keys.tracking(robot)) for robot in self.names
             }
             tracker = Tracker(self.bodies, now=time.monotonic(), lost_after_s=self.lost_after_s)
+            token = session.liveliness().declare_token(self.keys.bridge("mocap"))
             mapping = ", ".join(f"{name}={robot}" for name, robot in self.bodies.items())
             log.info(
                 "mocap bridge up: %s, namespace %r, bodies %s",
@@ -79,6 +80,7 @@ class MocapNode:
                         tracker.on_tick(now=time.monotonic(), wall=time.time()), poses, tracking
                     )
             finally:
+                token.undeclare()
                 self.supervisor.close()
         log.info("mocap bridge stopped after %d poses", self.poses_sent)
         return 0

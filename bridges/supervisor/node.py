@@ -37,6 +37,8 @@ from swarm_agent.transport import (
 log = logging.getLogger("supervisor")
 
 STATE_PERIOD_S = 0.5
+# A bridge gone this long (not a link being replaced) ends the mission: see _supervise.
+BRIDGE_GRACE_S = 1.0
 POSE_FRESH_S = 0.5
 FINAL_REPEATS = 3
 
@@ -67,6 +69,8 @@ class Supervisor:
         self._peers_seen: dict[int, int] = {}
         self._pose_at: dict[int, float] = {}
         self._publisher: Any = None
+        self._bridges: set[str] = set()
+        self._bridges_gone: dict[str, float] = {}
 
     # -- callbacks -------------------------------------------------------------------------
 
@@ -102,6 +106,28 @@ class Supervisor:
             with self._lock:
                 self._alive.discard(robot)
             log.warning("agent %d left", robot)
+
+    def _on_bridge(self, key: str) -> None:
+        name = key.rsplit("/", 1)[-1]
+        with self._lock:
+            self._bridges.add(name)
+            self._bridges_gone.pop(name, None)
+        log.info("the %s bridge is up", name)
+
+    def _on_bridge_gone(self, key: str) -> None:
+        name = key.rsplit("/", 1)[-1]
+        with self._lock:
+            self._bridges.discard(name)
+            self._bridges_gone.setdefault(name, time.monotonic())
+        log.warning("the %s bridge left", name)
+
+    def _lost_bridge(self, now: float) -> str:
+        """Why the mission cannot go on without a bridge ("" when it can)."""
+        for name, since in sorted(self._bridges_gone.items()):
+            if now - since >= BRIDGE_GRACE_S:
+                what = "nobody can drive the robots" if name == "epuck" else "no poses"
+                return f"the {name} bridge left: {what}"
+        return ""
 
     # -- the mission ---------------------------------------------------------------------------
 
@@ -156,6 +182,9 @@ class Supervisor:
                     self.judge.abort(now, "stopped by the operator")
                 if self.judge.phase == "running" and not self._alive:
                     self.judge.abort(now, "every agent left")
+                lost = self._lost_bridge(now)
+                if self.judge.phase == "running" and lost:
+                    self.judge.abort(now, lost)
                 self._publish(now)
                 if self.judge.phase in FINAL_PHASES:
                     return
@@ -181,6 +210,11 @@ class Supervisor:
             alive = session.liveliness().declare_subscriber(
                 keys.alive("*"),
                 liveliness_handler(self._on_join, self._on_leave, after_leave=leave_check),
+                history=True,
+            )
+            bridges = session.liveliness().declare_subscriber(
+                keys.bridge("*"),
+                liveliness_handler(self._on_bridge, self._on_bridge_gone),
                 history=True,
             )
             # Agents stop their robots and give up when this token goes (a dead supervisor).
@@ -212,7 +246,7 @@ class Supervisor:
                 judge.reason,
             )
             leave_check.stop.set()
-            for subscriber in [*subscribers, alive]:
+            for subscriber in [*subscribers, alive, bridges]:
                 subscriber.undeclare()
             token.undeclare()
         self._write_summary()

@@ -147,7 +147,7 @@ def run_command(args: argparse.Namespace) -> int:
     ]
     for spec in specs:
         try:
-            parse_run_faults(spec.faults, spec.robots)
+            parse_run_faults(spec.faults, spec.robots, spec.backend)
         except ValueError as error:
             raise ConfigError("--fault", f"{spec.run_id}: {error}") from None
     log.info("%d runs: %s x %d, algorithm %s, noise %s -> %s", len(specs),

@@ -19,6 +19,7 @@ import zenoh
 
 from swarm_agent.faults import (
     AGENT_KEYS,
+    BRIDGE_TARGET,
     SIM_KEYS,
     SIM_TARGET,
     Fault,
@@ -33,8 +34,9 @@ from swarm_agent.transport import open_session, payload_handler
 log = logging.getLogger("swarm_mission")
 
 
-def parse_run_faults(texts: Sequence[str], robots: int) -> list[Fault]:
-    """Parse and check faults against the team: ``ValueError`` says which one is wrong."""
+def parse_run_faults(texts: Sequence[str], robots: int, backend: str = "sim") -> list[Fault]:
+    """Parse and check faults against the team and backend: ``ValueError`` says which one
+    is wrong and why."""
     faults: list[Fault] = []
     for text in texts:
         try:
@@ -44,6 +46,13 @@ def parse_run_faults(texts: Sequence[str], robots: int) -> list[Fault]:
         robot = fault.target if isinstance(fault, ProcessFault) else SIM_TARGET
         if isinstance(robot, int) and not 0 <= robot < robots:
             raise ValueError(f"{text!r}: no robot {robot} in a team of {robots}")
+        if robot == BRIDGE_TARGET and backend != "fake-epuck":
+            raise ValueError(f"{text!r}: needs --backend fake-epuck (swarm-sim plays the bridges)")
+        if isinstance(fault, LinkFault) and backend == "fake-epuck" and fault.key not in AGENT_KEYS:
+            raise ValueError(
+                f"{text!r}: with --backend fake-epuck only agents take drop and delay faults "
+                f"({', '.join(AGENT_KEYS)}); the e-puck bridge receives cmd"
+            )
         faults.append(fault)
     return faults
 

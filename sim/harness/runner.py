@@ -28,7 +28,7 @@ from sim.harness.faults import (
 )
 from sim.harness.ports import free_tcp_port, unique_namespace
 from sim.harness.processes import Child, console_script, send_signal, spawn, stop_all
-from swarm_agent.faults import AGENT_KEYS, SIM_TARGET, Fault, ProcessFault
+from swarm_agent.faults import BRIDGE_TARGET, SIM_TARGET, Fault, ProcessFault
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import zenoh_config
 
@@ -197,14 +197,7 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     """Run one mission to its end and clean up every process, whatever happens."""
     if spec.backend not in BACKENDS:
         raise ValueError(f"unknown backend {spec.backend!r}")
-    faults = parse_run_faults(spec.faults, spec.robots)
-    if spec.backend == "fake-epuck" and any(
-        not isinstance(f, ProcessFault) and f.key not in AGENT_KEYS for f in faults
-    ):
-        raise ValueError(
-            "with --backend fake-epuck only agents take drop/delay faults (obs, "
-            "plan, pose, mic): the e-puck bridge receives cmd"
-        )
+    faults = parse_run_faults(spec.faults, spec.robots, spec.backend)
     run_id = spec.run_id
     run_dir = out_dir / "runs" / run_id
     namespace = spec.namespace or unique_namespace("m", spec.case, str(spec.run))
@@ -356,7 +349,12 @@ def _fault_action(
     restarts = dict.fromkeys(agent_commands, 0)
 
     def act(fault: ProcessFault) -> str:
-        target = judge if fault.target == SIM_TARGET else current[int(fault.target)]
+        if fault.target == SIM_TARGET:
+            target = judge
+        elif fault.target == BRIDGE_TARGET:
+            [target] = [c for c in children if c.name == "swarm-epuck-bridge"]
+        else:
+            target = current[int(fault.target)]
         if fault.action == "kill":
             send_signal(target, signal.SIGKILL)
             return f"SIGKILL to {target.name} (pid {target.process.pid})"

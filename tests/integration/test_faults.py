@@ -19,6 +19,7 @@ from sim.harness.runner import RunOutcome, RunSpec, run_mission
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "examples" / "paper.toml"
+LAB = ROOT / "examples" / "lab.toml"
 FORGET_WITHIN_S = 1.5  # the issue's bound on penalising a dead robot's plan
 
 
@@ -28,9 +29,11 @@ def _run(
     case: str = "C1",
     clock: str | None = None,
     record: bool = False,
+    config: Path = PAPER,
+    backend: str = "sim",
 ) -> RunOutcome:
     spec = RunSpec(
-        config=PAPER,
+        config=config,
         case=case,
         run=0,
         seed=1,
@@ -41,6 +44,7 @@ def _run(
         clock=clock,
         faults=faults,
         record=record,
+        backend=backend,
     )
     return run_mission(spec, tmp_path, threading.Event())
 
@@ -143,3 +147,15 @@ def test_a_hung_simulator_does_not_hang_the_harness(tmp_path: Path) -> None:
     assert outcome.result["outcome"] == "aborted"
     assert "stop:sim@3" in outcome.result["reason"]
     assert time.monotonic() - started < 60.0
+
+
+def test_a_dead_epuck_bridge_ends_the_lab_mission_as_aborted(tmp_path: Path) -> None:
+    """The lab's stack on fake robots: nobody can drive the robots, so the supervisor ends it."""
+    outcome = _run(tmp_path, "kill:bridge@3", config=LAB, backend="fake-epuck")
+    result = outcome.result
+    applied = _applied(outcome, "kill:bridge@3")
+    assert result["outcome"] == "aborted"
+    assert "the epuck bridge left" in result["reason"]
+    assert result["ended_wall"] - applied["applied_wall"] <= 5.0
+    assert result["exit_codes"]["swarm-supervisor"] == 0
+    assert all(result["exit_codes"][f"swarm-agent {r}"] == 0 for r in range(4))

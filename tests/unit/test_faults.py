@@ -9,6 +9,7 @@ from collections.abc import Callable
 
 import pytest
 
+from sim.harness.faults import parse_run_faults
 from swarm_agent.config import parse_mission
 from swarm_agent.errors import ConfigError
 from swarm_agent.faults import (
@@ -107,7 +108,7 @@ def test_parse_faults_keeps_the_order() -> None:
         ("kill:", "expected kill|stop|restart"),
         ("explode:1@5", "unknown fault 'explode'"),
         ("KILL:1@5", "unknown fault 'KILL'"),
-        ("restart:sim@5", "cannot be restarted"),
+        ("restart:sim@5", "can be restarted"),
         ("kill:1", "missing @T"),
         ("kill:1@", "is not a number"),
         ("kill:1@soon", "is not a number"),
@@ -115,15 +116,15 @@ def test_parse_faults_keeps_the_order() -> None:
         ("kill:1@nan", "must be finite"),
         ("kill:1@inf", "must be finite"),
         ("kill:1@5@6", "is not a number"),
-        ("kill:@5", "not a robot id or sim"),
-        ("kill:-1@5", "not a robot id or sim"),
-        ("kill:one@5", "not a robot id or sim"),
-        ("kill:1.0@5", "not a robot id or sim"),
-        ("kill: 1@5", "not a robot id or sim"),
-        ("kill:SIM@5", "not a robot id or sim"),
-        ("kill:\u0661@5", "not a robot id or sim"),  # ARABIC-INDIC DIGIT ONE
-        ("stop:\uff13@5", "not a robot id or sim"),  # FULLWIDTH DIGIT THREE
-        ("kill:\u00b2@5", "not a robot id or sim"),  # SUPERSCRIPT TWO: isdigit, not int
+        ("kill:@5", "not a robot id, sim or bridge"),
+        ("kill:-1@5", "not a robot id, sim or bridge"),
+        ("kill:one@5", "not a robot id, sim or bridge"),
+        ("kill:1.0@5", "not a robot id, sim or bridge"),
+        ("kill: 1@5", "not a robot id, sim or bridge"),
+        ("kill:SIM@5", "not a robot id, sim or bridge"),
+        ("kill:\u0661@5", "not a robot id, sim or bridge"),  # ARABIC-INDIC DIGIT ONE
+        ("stop:\uff13@5", "not a robot id, sim or bridge"),  # FULLWIDTH DIGIT THREE
+        ("kill:\u00b2@5", "not a robot id, sim or bridge"),  # SUPERSCRIPT TWO: isdigit, not int
         ("drop:obs", "missing =P"),
         ("delay:obs", "missing =MS"),
         ("drop:odom=0.5", "key 'odom' is not one of"),
@@ -170,7 +171,7 @@ def test_mission_faults_are_kept_as_written() -> None:
 @pytest.mark.parametrize(
     ("faults", "index", "says"),
     [
-        (["restart:sim@5"], 0, "cannot be restarted"),
+        (["restart:sim@5"], 0, "can be restarted"),
         (["kill:1@10", "drop:obs=2"], 1, "within 0..1"),
         (["kill:1@10", "delay:obs=5", "kill:x@3"], 2, "not a robot id"),
     ],
@@ -422,3 +423,35 @@ def test_close_without_a_delay_is_harmless() -> None:
     links.close()
     links.close()
     assert links._thread is None
+
+
+@pytest.mark.parametrize("text", ["kill:bridge@3", "stop:bridge@0.5"])
+def test_the_bridge_is_a_process_target(text: str) -> None:
+    fault = parse_fault(text)
+    assert isinstance(fault, ProcessFault) and fault.target == "bridge"
+    assert parse_fault(str(fault)) == fault
+
+
+def test_a_bridge_cannot_be_restarted() -> None:
+    with pytest.raises(FaultSyntaxError, match="can be restarted"):
+        parse_fault("restart:bridge@3")
+
+
+@pytest.mark.parametrize(
+    ("faults", "backend", "problem"),
+    [
+        (["kill:bridge@3"], "sim", "needs --backend fake-epuck"),
+        (["drop:cmd=0.2"], "fake-epuck", "the e-puck bridge receives cmd"),
+        (["kill:4@3"], "sim", "no robot 4 in a team of 4"),
+    ],
+)
+def test_run_faults_are_checked_against_team_and_backend(
+    faults: list[str], backend: str, problem: str
+) -> None:
+    with pytest.raises(ValueError, match=problem):
+        parse_run_faults(faults, 4, backend)
+
+
+def test_run_faults_that_fit_the_backend_pass() -> None:
+    assert len(parse_run_faults(["kill:bridge@3", "drop:pose=0.1"], 4, "fake-epuck")) == 2
+    assert len(parse_run_faults(["kill:sim@3", "drop:cmd=0.1", "restart:3@1"], 4, "sim")) == 3
