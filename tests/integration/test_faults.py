@@ -159,3 +159,16 @@ def test_a_dead_epuck_bridge_ends_the_lab_mission_as_aborted(tmp_path: Path) -> 
     assert result["ended_wall"] - applied["applied_wall"] <= 5.0
     assert result["exit_codes"]["swarm-supervisor"] == 0
     assert all(result["exit_codes"][f"swarm-agent {r}"] == 0 for r in range(4))
+
+
+def test_on_the_wall_clock_lost_observations_are_filled_from_history(tmp_path: Path) -> None:
+    """The lab's path (no barriers): a gap in a peer's seq is asked for and filled."""
+    outcome = _run(tmp_path, "drop:obs=0.3", config=LAB, backend="fake-epuck")
+    assert outcome.result["success"], outcome.result["reason"]
+    stats = [_agent_stats(outcome, robot) for robot in range(4)]
+    for robot, own in enumerate(stats):
+        assert own["obs_gaps"] > 0 and own["gaps_filled"] > 0, own
+        # Everything the peers sampled but their last batch or two (a lost last batch is
+        # only noticed when the next one comes, and the mission ended first).
+        sampled_by_peers = sum(s["samples"] for r, s in enumerate(stats) if r != robot)
+        assert own["peer_samples"] >= sampled_by_peers - 3 * 2 * 5, (robot, own)
