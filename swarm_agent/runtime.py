@@ -65,8 +65,9 @@ MAX_TIME_JUMP_S = 100.0
 RECOVERY_TIMEOUT_S = 1.0
 FETCH_AFTER_S = 0.02
 FETCH_AGAIN_S = 0.25
-# The supervisor's token gone this long (and not back on a second look): the mission
-# is over for this agent. Wall clock: no mission state this long stops the robot.
+# The supervisor's token gone this long (not a link being replaced, which comes back
+# at once): the mission is over for this agent. Wall clock: no mission state this long
+# stops the robot.
 SUPERVISOR_GRACE_S = 1.0
 MISSION_SILENCE_S = 2.0
 
