@@ -105,7 +105,8 @@ class AgentNode:
         self.stop = threading.Event()
         self._lock = threading.RLock()
         self._arrived = threading.Condition(self._lock)
-        self._ticks: queue.SimpleQueue[ClockMessage | _Deferred] = queue.SimpleQueue()
+        # Ticks to handle on the control thread; None only wakes it (at the stop).
+        self._ticks: queue.SimpleQueue[ClockMessage | _Deferred | None] = queue.SimpleQueue()
         self._tick_lock = threading.Lock()
         self._order = threading.Lock()
         self._pending = 0
@@ -405,6 +406,8 @@ class AgentNode:
                 message = self._ticks.get(timeout=0.5)
             except queue.Empty:
                 continue
+            if message is None:
+                continue
             tick = message.message if isinstance(message, _Deferred) else message
             try:
                 with self._tick_lock:
@@ -656,9 +659,16 @@ class AgentNode:
                 liveliness_handler(self._on_join, self._on_leave, after_leave=leave_check),
                 history=True,
             )
+            # A leave can be a link being replaced (see LeaveCheck): look again before the
+            # grace is over, or a false leave would abort the mission.
+            supervisor_check = LeaveCheck(session, self._on_supervisor_join)
             supervisor = liveliness.declare_subscriber(
                 keys.supervisor,
-                liveliness_handler(self._on_supervisor_join, self._on_supervisor_leave),
+                liveliness_handler(
+                    self._on_supervisor_join,
+                    self._on_supervisor_leave,
+                    after_leave=supervisor_check,
+                ),
                 history=True,
             )
             token = liveliness.declare_token(keys.alive(self.robot_id))
@@ -674,7 +684,9 @@ class AgentNode:
             control.start()
             self._wait(simulated)
             self.stop.set()
+            self._ticks.put(None)  # wakes the control thread if it waits for a tick
             leave_check.stop.set()
+            supervisor_check.stop.set()
             # Nothing may answer a tick after the stop: first silence the inputs.
             for subscriber in subscribers:
                 subscriber.undeclare()

@@ -145,6 +145,13 @@ class FaultInjector:
         self._pending = []
         return [a.to_dict() for a in self.applied]
 
+    def judge_stopped(self) -> bool:
+        """Whether a ``stop:sim`` fault froze the judge (it will not end the mission)."""
+        return any(
+            a.fault.startswith(f"stop:{SIM_TARGET}@") and a.applied_t is not None
+            for a in self.applied
+        )
+
     def _on_clock(self, _key: str, message: Clock) -> None:
         with self._cv:
             if message.phase == "running":

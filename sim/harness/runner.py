@@ -16,6 +16,7 @@ import math
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -254,13 +255,16 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
                 simulated_clock=not lab,
             )
             injector.start()
-        interrupted = _wait(children[0], agents, spec, stop)
+        frozen = injector.judge_stopped if injector is not None else None
+        interrupted = _wait(children[0], agents, spec, stop, judge_stopped=frozen)
         judge_failed = children[0].returncode not in (0, None)
         if recorder is not None and not interrupted and not judge_failed:
             # It leaves by itself after the final state (--exit-on-end); a SIGINT while
             # it finishes the file and shuts down would only cut that short.
             _wait_exit(recorder, RECORDER_EXIT_S, stop)
     finally:
+        if injector is not None and injector.judge_stopped():
+            send_signal(children[0], signal.SIGKILL)  # frozen by the fault: nothing to save
         applied = injector.close() if injector is not None else []
         stop_all(children)
     wall = time.monotonic() - started
@@ -270,13 +274,13 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     judge = children[0] if children else None
     phase = summary.get("phase", "aborted")
     reason = summary.get("reason", "")
-    if interrupted:
-        phase, reason = "aborted", interrupted
     if not summary:
         reason = f"{judge.name} crashed" if judge and judge.returncode not in (0, None) else reason
         reason = reason or "no summary"
-        if judge is not None:
+        if judge is not None and not interrupted:
             log.error("%s gave no summary; last lines of its log:\n%s", judge.name, judge.tail())
+    if interrupted:
+        phase, reason = "aborted", interrupted
     hit = [
         a["fault"]
         for a in applied
@@ -420,10 +424,19 @@ def _wait_exit(child: Child, timeout: float, stop: threading.Event) -> None:
         pass
 
 
-def _wait(judge: Child, agents: list[Child], spec: RunSpec, stop: threading.Event) -> str | None:
+def _wait(
+    judge: Child,
+    agents: list[Child],
+    spec: RunSpec,
+    stop: threading.Event,
+    *,
+    judge_stopped: Callable[[], bool] | None = None,
+) -> str | None:
     """Wait for the judge (simulator or supervisor) to end the mission.
 
-    Returns why the run was cut short, or None if the judge ended it.
+    Returns why the run was cut short, or None if the judge ended it. A judge that is still
+    there when every agent has left gets ``JUDGE_ALONE_S`` to end the mission, none if a
+    fault stopped it.
     """
     sim = judge
     deadline = time.monotonic() + _wall_limit(spec)
@@ -437,7 +450,8 @@ def _wait(judge: Child, agents: list[Child], spec: RunSpec, stop: threading.Even
             return "wall-time limit exceeded"
         if all(agent.returncode is not None for agent in agents):
             alone_since = alone_since or time.monotonic()
-            if time.monotonic() - alone_since > JUDGE_ALONE_S:
+            frozen = judge_stopped is not None and judge_stopped()
+            if frozen or time.monotonic() - alone_since > JUDGE_ALONE_S:
                 log.error("every agent left and %s did not end the mission: stopping it", sim.name)
                 return f"every agent left; {sim.name} did not end the mission"
         else:

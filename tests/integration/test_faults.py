@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +30,7 @@ def _run(
     record: bool = False,
     config: Path = PAPER,
     backend: str = "sim",
+    lease_ms: int | None = None,
 ) -> RunOutcome:
     spec = RunSpec(
         config=config,
@@ -45,6 +45,7 @@ def _run(
         faults=faults,
         record=record,
         backend=backend,
+        lease_ms=lease_ms,
     )
     return run_mission(spec, tmp_path, threading.Event())
 
@@ -121,12 +122,11 @@ def test_a_restarted_agent_recovers_every_observation_within_two_seconds(tmp_pat
 
 def test_a_dead_simulator_stops_every_agent_and_the_run_ends_aborted(tmp_path: Path) -> None:
     outcome = _run(tmp_path, "kill:sim@3", record=True)
-    ended = time.time()
     result = outcome.result
     applied = _applied(outcome, "kill:sim@3")
     assert result["outcome"] == "aborted"
     assert "kill:sim@3" in result["reason"]
-    assert ended - applied["applied_wall"] <= 5.0
+    assert result["ended_wall"] - applied["applied_wall"] <= 5.0
     for robot in range(4):
         # Each agent left by itself, having stopped its robot.
         assert result["exit_codes"][f"swarm-agent {robot}"] == 0
@@ -141,12 +141,18 @@ def test_a_dead_simulator_stops_every_agent_and_the_run_ends_aborted(tmp_path: P
     assert all((c["v"], c["omega"]) == (0.0, 0.0) for c in last_cmd.values()), last_cmd
 
 
-def test_a_hung_simulator_does_not_hang_the_harness(tmp_path: Path) -> None:
-    started = time.monotonic()
-    outcome = _run(tmp_path, "stop:sim@3")
-    assert outcome.result["outcome"] == "aborted"
-    assert "stop:sim@3" in outcome.result["reason"]
-    assert time.monotonic() - started < 60.0
+def test_a_hung_simulator_stops_every_agent_and_the_run_ends_aborted(tmp_path: Path) -> None:
+    """SIGSTOP: its sockets stay open, so only the lease tells; 1 s as in deploy/."""
+    outcome = _run(tmp_path, "stop:sim@3", lease_ms=1000)
+    result = outcome.result
+    applied = _applied(outcome, "stop:sim@3")
+    assert result["outcome"] == "aborted"
+    assert "stop:sim@3" in result["reason"]
+    assert result["ended_wall"] - applied["applied_wall"] <= 5.0
+    for robot in range(4):
+        assert result["exit_codes"][f"swarm-agent {robot}"] == 0
+        log = (Path(result["dir"]) / f"agent-{robot}.log").read_text()
+        assert "the supervisor left" in log
 
 
 def test_a_dead_epuck_bridge_ends_the_lab_mission_as_aborted(tmp_path: Path) -> None:
