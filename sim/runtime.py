@@ -20,6 +20,7 @@ import logging
 import resource
 import threading
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -109,6 +110,11 @@ class SimNode:
         self._mic_every = 1
         self._lag = mission.sim.lag_ticks
         self._sensor_cache: tuple[int, list[tuple[str, bytes]]] | None = None
+        # The sensors of the ticks an answer may still be missing for (lag_ticks + 1):
+        # with lag 1 an agent stuck on tick k's lost pose needs tick k again, not k + 1.
+        self._recent_sensors: deque[tuple[int, list[tuple[str, bytes]]]] = deque(
+            maxlen=mission.sim.lag_ticks + 1
+        )
 
     # -- callbacks ---------------------------------------------------------------------
 
@@ -182,6 +188,7 @@ class SimNode:
                 payloads.append((f"pose{robot}", encode(Pose(t=t, x=x, y=y, yaw=yaw))))
             payloads.append(("clock", self._clock_payload(tick, mic=with_mic)))
             self._sensor_cache = (tick, payloads)
+            self._recent_sensors.append(self._sensor_cache)
         for name, payload in self._sensor_cache[1]:
             self._pubs[name].put(payload)
 
@@ -300,7 +307,7 @@ class SimNode:
                     )
                     self._try_advance()
                 elif stalled >= RETRANSMIT_WALL_S and self._sensor_cache is not None:
-                    for name, payload in self._sensor_cache[1]:
+                    for name, payload in [p for _, ps in self._recent_sensors for p in ps]:
                         self._pubs[name].put(payload)
         with self._cv:
             self._stepping = False
