@@ -202,6 +202,7 @@ def scenario_row(name: str, case: str, results: Sequence[dict[str, Any]]) -> dic
         "case": case,
         "applied": sum(a["applied_t"] is not None for a in process_faults),
         "process_faults": len(process_faults),
+        "faults": sum(len(r.get("faults", [])) for r in results),
         "runs": len(results),
         "successes": sum(bool(r["success"]) for r in results),
         "outcomes": sorted({r["outcome"] for r in results}),
@@ -228,7 +229,8 @@ def format_rows(rows: Sequence[dict[str, Any]]) -> str:
     ]
     for row in rows:
         total = row["process_faults"]
-        applied = f"{row['applied']}/{total}" if total else "all"
+        network_only = "all" if row.get("faults") else "-"  # applied from the start, or none
+        applied = f"{row['applied']}/{total}" if total else network_only
         lines.append(
             f"| {row['scenario']} | {row['case']} | {applied} "
             f"| {row['successes']}/{row['runs']} "
