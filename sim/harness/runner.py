@@ -129,8 +129,8 @@ def _sim_commands(
 ) -> list[tuple[str, list[str]]]:
     """The headless world: ``swarm-sim`` judges the mission and plays every bridge."""
     sim_cmd = [
-        *sim_fault_args(faults),
         *console_script("swarm-sim"),
+        *sim_fault_args(faults),
         "--config", str(spec.config),
         "--seed", str(spec.seed),
         "--robots", str(spec.robots),
