@@ -271,8 +271,24 @@ class AgentCore:
             self._accept_plan(plan, now)
 
     def missing_for(self, sent: Sequence[tuple[int, int, int]]) -> int:
-        """How many peer messages named by a barrier have not arrived (at most)."""
-        return sum(gap.stop - gap.first for gap in self.missing_ranges(sent))
+        """How many peer messages named by a barrier have not arrived yet.
+
+        Called on every arrival while a tick waits, so it counts without building the
+        ranges ``missing_ranges`` gives (same rules).
+        """
+        missing = 0
+        for robot, obs_sent, plans_sent in sent:
+            if robot == self.robot_id or robot in self._gone:
+                continue
+            window = self._windows.get(robot)
+            if obs_sent > (window.contiguous if window is not None else 0):
+                held = self._held_obs.get(robot, {})
+                missing += (window or SeqWindow()).count_missing(obs_sent, held)
+            if plans_sent > self._plan_seen.get(
+                robot, 0
+            ) and plans_sent not in self._held_plans.get(robot, {}):
+                missing += 1
+        return missing
 
     def missing_ranges(self, sent: Sequence[tuple[int, int, int]]) -> list[Gap]:
         """The peer messages a barrier names that are neither applied nor held.

@@ -95,6 +95,10 @@ class Geofence:
         if v == 0.0:
             return FencedTwist(0.0, omega, False)
         horizon = self.horizon_s
+        if min(self.x_max - x, x - self.x_min, self.y_max - y, y - self.y_min) > abs(v) * horizon:
+            # Farther from every wall than the look-ahead can go: nothing to cut (the rule
+            # below gives the same; this skips it on every step of a normal mission).
+            return FencedTwist(v, omega, False)
         motion = yaw if v > 0.0 else yaw + math.pi
         sweep = omega * horizon
         speed = abs(v)

@@ -10,7 +10,7 @@ Sans-IO: the runtime turns ``missing`` ranges into queries and replies into batc
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 from swarm_agent.protocol import ObsBatch, Plan
@@ -62,7 +62,7 @@ class SeqWindow:
         """The ranges [first, stop) of seqs below ``end`` not received, in order."""
         return runs_missing(self._beyond, self.contiguous, end)
 
-    def count_missing(self, end: int, held: dict[int, object] | None = None) -> int:
+    def count_missing(self, end: int, held: Mapping[int, object] | None = None) -> int:
         """How many seqs below ``end`` are neither received nor in ``held``."""
         if end <= self.contiguous:
             return 0
