@@ -721,6 +721,7 @@ class AgentNode:
             "robot": self.robot_id,
             "algorithm": self.core.algorithm.name,
             "phase": self.core.phase,
+            "abort_reason": self.core.abort_reason,  # when this agent ended it itself
             "dropped_messages": dict(self.drops.counts),
             "dropped_total": self.drops.total,
             "signal_dropped": self.core.pipeline.dropped,

@@ -120,18 +120,23 @@ def test_a_restarted_agent_recovers_every_observation_within_two_seconds(tmp_pat
     assert restarted["restored_samples"] > 0  # its own samples from before the kill
 
 
-def test_a_dead_simulator_stops_every_agent_and_the_run_ends_aborted(tmp_path: Path) -> None:
-    outcome = _run(tmp_path, "kill:sim@3", record=True)
+def _assert_aborted_without_the_judge(outcome: RunOutcome, fault: str) -> None:
+    """Aborted, naming the fault, within 5 s of it; every agent left by itself."""
     result = outcome.result
-    applied = _applied(outcome, "kill:sim@3")
+    applied = _applied(outcome, fault)
     assert result["outcome"] == "aborted"
-    assert "kill:sim@3" in result["reason"]
+    assert fault in result["reason"]
     assert result["ended_wall"] - applied["applied_wall"] <= 5.0
     for robot in range(4):
-        # Each agent left by itself, having stopped its robot.
         assert result["exit_codes"][f"swarm-agent {robot}"] == 0
-        log = (Path(result["dir"]) / f"agent-{robot}.log").read_text()
-        assert "the supervisor left" in log
+        assert _agent_stats(outcome, robot)["abort_reason"] == "the supervisor left"
+
+
+def test_a_dead_simulator_stops_every_agent_and_the_run_ends_aborted(tmp_path: Path) -> None:
+    outcome = _run(tmp_path, "kill:sim@3", record=True)
+    _assert_aborted_without_the_judge(outcome, "kill:sim@3")
+    # Each agent stopped its robot: its last command, as the recorder heard it, is zero.
+    result = outcome.result
     last_cmd: dict[int, dict[str, Any]] = {}
     with Path(result["recording"]).open("rb") as stream:
         for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
@@ -144,15 +149,7 @@ def test_a_dead_simulator_stops_every_agent_and_the_run_ends_aborted(tmp_path: P
 def test_a_hung_simulator_stops_every_agent_and_the_run_ends_aborted(tmp_path: Path) -> None:
     """SIGSTOP: its sockets stay open, so only the lease tells; 1 s as in deploy/."""
     outcome = _run(tmp_path, "stop:sim@3", lease_ms=1000)
-    result = outcome.result
-    applied = _applied(outcome, "stop:sim@3")
-    assert result["outcome"] == "aborted"
-    assert "stop:sim@3" in result["reason"]
-    assert result["ended_wall"] - applied["applied_wall"] <= 5.0
-    for robot in range(4):
-        assert result["exit_codes"][f"swarm-agent {robot}"] == 0
-        log = (Path(result["dir"]) / f"agent-{robot}.log").read_text()
-        assert "the supervisor left" in log
+    _assert_aborted_without_the_judge(outcome, "stop:sim@3")
 
 
 def test_a_dead_epuck_bridge_ends_the_lab_mission_as_aborted(tmp_path: Path) -> None:
