@@ -74,6 +74,20 @@ def sim_fault_args(faults: Sequence[Fault]) -> list[str]:
     return net_fault_args(faults, SIM_KEYS)
 
 
+def applied_process_faults(
+    applied: Sequence[dict[str, Any]],
+) -> list[tuple[ProcessFault, dict[str, Any]]]:
+    """The process faults of a results row's ``faults`` that were applied, parsed again."""
+    found = []
+    for row in applied:
+        if row.get("applied_t") is None:
+            continue
+        fault = parse_fault(row["fault"])
+        if isinstance(fault, ProcessFault):
+            found.append((fault, row))
+    return found
+
+
 @dataclass
 class AppliedFault:
     """One fault of a run, as the results record it."""
@@ -148,8 +162,8 @@ class FaultInjector:
     def judge_stopped(self) -> bool:
         """Whether a ``stop:sim`` fault froze the judge (it will not end the mission)."""
         return any(
-            a.fault.startswith(f"stop:{SIM_TARGET}@") and a.applied_t is not None
-            for a in self.applied
+            fault.action == "stop" and fault.target == SIM_TARGET
+            for fault, _ in applied_process_faults([a.to_dict() for a in self.applied])
         )
 
     def _on_clock(self, _key: str, message: Clock) -> None:

@@ -21,10 +21,12 @@ from typing import Any
 from mcap.reader import make_reader
 
 from sim.harness import campaign
+from sim.harness.faults import applied_process_faults
 from sim.harness.runner import RunSpec
 from swarm_agent.config import load_mission
 from swarm_agent.console import LEVELS, stop_on_signals
 from swarm_agent.errors import ConfigError
+from swarm_agent.faults import SIM_TARGET
 
 log = logging.getLogger("swarm_mission")
 
@@ -139,12 +141,10 @@ def _stats(result: dict[str, Any], robot: int) -> dict[str, Any]:
 def forget_delays(result: dict[str, Any]) -> list[float]:
     """Per peer, mission seconds from a kill or stop of robot R to dropping R's plan."""
     delays = []
-    for applied in result.get("faults", []):
-        action, _, rest = applied["fault"].partition(":")
-        target = rest.partition("@")[0]
-        if action not in ("kill", "stop") or not target.isdigit() or applied["applied_t"] is None:
+    for fault, applied in applied_process_faults(result.get("faults", [])):
+        if fault.action not in ("kill", "stop") or not isinstance(fault.target, int):
             continue
-        robot = int(target)
+        robot = fault.target
         for peer in range(int(result["robots"])):
             if peer == robot:
                 continue
@@ -187,14 +187,15 @@ def scenario_row(name: str, case: str, results: Sequence[dict[str, Any]]) -> dic
     catch_ups = []
     ends = []
     for result in results:
-        for applied in result.get("faults", []):
+        for fault, applied in applied_process_faults(result.get("faults", [])):
             if applied["applied_wall"] is None:
                 continue
-            if applied["fault"].startswith("restart:") and result.get("recording"):
-                robot = int(applied["fault"].split(":")[1].split("@")[0])
-                value = catch_up_s(Path(result["recording"]), robot, applied["applied_wall"])
+            if fault.action == "restart" and result.get("recording"):
+                value = catch_up_s(
+                    Path(result["recording"]), int(fault.target), applied["applied_wall"]
+                )
                 catch_ups.append(value if value is not None else float("inf"))
-            if ":sim@" in applied["fault"] and result.get("ended_wall"):
+            if fault.target == SIM_TARGET and result.get("ended_wall"):
                 ends.append(result["ended_wall"] - applied["applied_wall"])
     process_faults = [a for r in results for a in r.get("faults", []) if a.get("at_s") is not None]
     return {

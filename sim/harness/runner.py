@@ -24,6 +24,7 @@ from typing import Any
 from sim.harness.faults import (
     FaultInjector,
     agent_fault_args,
+    applied_process_faults,
     parse_run_faults,
     sim_fault_args,
 )
@@ -281,11 +282,7 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
             log.error("%s gave no summary; last lines of its log:\n%s", judge.name, judge.tail())
     if interrupted:
         phase, reason = "aborted", interrupted
-    hit = [
-        a["fault"]
-        for a in applied
-        if f":{SIM_TARGET}@" in a["fault"] and a["applied_t"] is not None
-    ]
+    hit = [f for f, _ in applied_process_faults(applied) if f.target == SIM_TARGET]
     if hit and phase != "found":
         reason = f"{reason} after fault {hit[0]}"
     mission_time = float(summary.get("mission_time_s", math.nan))
