@@ -101,6 +101,7 @@ class AgentStats:
     queued_ticks: int = 0
     gaps_filled: int = 0
     gaps_requested: int = 0
+    tail_gaps: int = 0  # batches a peer's plan named that had not arrived
     restored_samples: int = 0
     stale_peers_forgotten: int = 0
     supervisor_stops: int = 0
@@ -387,6 +388,22 @@ class AgentCore:
             previous = None  # the algorithm forgot it: tell its plan again
         if previous is None or previous.plan.waypoint != plan.waypoint:
             self._inbox_plans.append((plan.robot, plan.waypoint))
+        self._ask_for_tail(plan)
+
+    def _ask_for_tail(self, plan: Plan) -> None:
+        """The plan says how many batches its sender published: fetch those not here.
+
+        A lost batch is otherwise noticed only when a later one arrives, and the last
+        batch before a mission ends has no later one.
+        """
+        window = self._windows.setdefault(plan.robot, SeqWindow())
+        if plan.obs_sent <= window.contiguous:
+            return
+        held = self._held_obs.get(plan.robot, {})
+        for first, stop in window.missing(plan.obs_sent):
+            for a, b in runs_missing(held, first, stop):
+                self._gaps.append(Gap(plan.robot, "obs", a, b))
+                self.stats.tail_gaps += 1
 
     def on_peer_joined(self, robot: int) -> None:
         """A peer is (back) in the mission: count it in barriers again."""
@@ -514,6 +531,7 @@ class AgentCore:
             algorithm=self.algorithm.name,
             expected_source=self.expected_source,
             samples=self.archive.samples,
+            obs_sent=self._obs_seq,
         )
         self._last_plan = now
         self._plan_seq += 1

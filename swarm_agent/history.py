@@ -88,6 +88,19 @@ class ObsArchive:
         self.samples += len(batch.t)
         return True
 
+    def held_runs(self) -> dict[int, list[tuple[int, int]]]:
+        """Per robot, the runs [a, b) of seqs held: what an agent's report shows."""
+        runs: dict[int, list[tuple[int, int]]] = {}
+        for robot, held in sorted(self.batches.items()):
+            spans: list[tuple[int, int]] = []
+            for seq in sorted(held):
+                if spans and spans[-1][1] == seq:
+                    spans[-1] = (spans[-1][0], seq + 1)
+                else:
+                    spans.append((seq, seq + 1))
+            runs[robot] = spans
+        return runs
+
     def select(
         self, robot: int | None, first: int = 0, stop: int | None = None
     ) -> Iterator[ObsBatch]:

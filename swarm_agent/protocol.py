@@ -152,6 +152,9 @@ class Plan(Message, frozen=True, kw_only=True):
     expected_source: tuple[float, float] | None = None
     # Observations this agent holds, its own and its peers' (a restarted agent catches up).
     samples: int = 0
+    # ObsBatch messages the sender had published when it made this plan: a peer that
+    # holds fewer asks the swarm's history, so a lost last batch is not lost for good.
+    obs_sent: Annotated[int, msgspec.Meta(ge=0)] = 0
 
     def __post_init__(self) -> None:
         values = [self.t, self.x, self.y, self.yaw, *(self.waypoint or ())]

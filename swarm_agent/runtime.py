@@ -118,6 +118,7 @@ class AgentNode:
         self._plan_pub: Any = None
         self._belief_pub: Any = None
         self._end_seen_at: float | None = None
+        self._ended_t: float | None = None  # clock time when this agent saw the end
         self._recent: deque[tuple[int, float, StepOutput]] = deque(maxlen=8)
         self._simulated = simulated_clock
         self._early: list[Pose | MicPacket] = []
@@ -187,6 +188,7 @@ class AgentNode:
     def _check_end(self) -> None:
         if self.core.finished and self._end_seen_at is None:
             self._end_seen_at = time.monotonic()
+            self._ended_t = self.clock.now()
             self._send_stop()
             if self.exit_on_end:
                 self.stop.set()
@@ -729,6 +731,14 @@ class AgentNode:
             "cpu_s": _cpu_seconds(),
             "plans_sent": self.core.plans_sent,
             "obs_sent": self.core.obs_sent,
+            "ended_t": self._ended_t,
+            # Own batches' send times by seq, and the seqs held of every robot: whether
+            # every observation reached every peer can be read off the reports.
+            "obs_stamps": [
+                batch.stamp
+                for _, batch in sorted(self.core.archive.batches.get(self.robot_id, {}).items())
+            ],
+            "held_obs": {str(r): runs for r, runs in self.core.archive.held_runs().items()},
             **dataclasses.asdict(stats),
         }
         log.info(

@@ -165,13 +165,30 @@ def test_a_dead_epuck_bridge_ends_the_lab_mission_as_aborted(tmp_path: Path) -> 
 
 
 def test_on_the_wall_clock_lost_observations_are_filled_from_history(tmp_path: Path) -> None:
-    """The lab's path (no barriers): a gap in a peer's seq is asked for and filled."""
+    """The lab's path (no barriers): gaps are asked for and filled, the last batch too.
+
+    Every batch a peer published more than 1 s before this agent saw the mission end is
+    held by this agent: a lost last batch is named by the peer's next plan (``obs_sent``).
+    """
     outcome = _run(tmp_path, "drop:obs=0.3", config=LAB, backend="fake-epuck")
     assert outcome.result["success"], outcome.result["reason"]
     stats = [_agent_stats(outcome, robot) for robot in range(4)]
     for robot, own in enumerate(stats):
-        assert own["obs_gaps"] > 0 and own["gaps_filled"] > 0, own
-        # Everything the peers sampled but their last batch or two (a lost last batch is
-        # only noticed when the next one comes, and the mission ended first).
-        sampled_by_peers = sum(s["samples"] for r, s in enumerate(stats) if r != robot)
-        assert own["peer_samples"] >= sampled_by_peers - 3 * 2 * 5, (robot, own)
+        # Losses were noticed (a seq skipped, or a plan naming a batch not here)...
+        assert own["obs_gaps"] + own["tail_gaps"] > 0 and own["gaps_requested"] > 0, own
+        assert own["ended_t"] is not None
+        for peer, theirs in enumerate(stats):
+            if peer == robot:
+                continue
+            held = {
+                seq for first, stop in own["held_obs"].get(str(peer), []) for seq in range(first, stop)
+            }
+            due = [
+                seq
+                for seq, stamp in enumerate(theirs["obs_stamps"])
+                if stamp <= own["ended_t"] - 1.0
+            ]
+            assert due, (robot, peer)
+            # ... and filled: nothing published a second before the end is missing.
+            missing = sorted(set(due) - held)
+            assert not missing, (robot, peer, missing, len(due))
