@@ -181,7 +181,9 @@ def test_on_the_wall_clock_lost_observations_are_filled_from_history(tmp_path: P
             if peer == robot:
                 continue
             held = {
-                seq for first, stop in own["held_obs"].get(str(peer), []) for seq in range(first, stop)
+                seq
+                for first, stop in own["held_obs"].get(str(peer), [])
+                for seq in range(first, stop)
             }
             due = [
                 seq
