@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import logging
-import resource
 import threading
 import time
 from collections import deque
@@ -26,11 +25,12 @@ from typing import Any
 
 import zenoh
 
+from sim.summary import sim_summary
 from sim.world import World
 from swarm_agent.config import MissionFile
 from swarm_agent.faults import LinkFaults
+from swarm_agent.lockstep import LockstepScheduler
 from swarm_agent.protocol import (
-    Clock,
     Cmd,
     DropCounter,
     EdgeDecoder,
@@ -41,6 +41,7 @@ from swarm_agent.protocol import (
     Pose,
     encode,
 )
+from swarm_agent.report import cpu_seconds
 from swarm_agent.transport import (
     LeaveCheck,
     fast_publisher,
@@ -53,7 +54,6 @@ log = logging.getLogger("sim")
 
 STATE_REPEAT_WALL_S = 0.5
 RETRANSMIT_WALL_S = 0.2
-TRAJECTORY_PERIOD_S = 0.1
 
 
 class SimNode:
@@ -83,23 +83,17 @@ class SimNode:
         self.summary_path = summary_path
         self.case_name = case_name
         self.robots = [body.robot for body in world.robots]
+        self.scheduler = LockstepScheduler(
+            self.robots, lag_ticks=mission.sim.lag_ticks, cmd_timeout_s=mission.sim.cmd_timeout_s
+        )
         self.drops = DropCounter(log)
         self.stop = threading.Event()
         self.phase: MissionPhase = "waiting"
         self.reason = ""
-        self.tick = 0
         self.tick_timeouts = 0
         self.started_wall: float | None = None
         self.finished_wall: float | None = None
         self._cv = threading.Condition()
-        self._alive: set[int] = set()
-        self._answers: dict[int, dict[int, tuple[float, float, int, int]]] = {
-            r: {} for r in self.robots
-        }
-        self._sent: dict[int, tuple[int, int]] = {r: (0, 0) for r in self.robots}
-        self._peers_seen: dict[int, int] = {}
-        self._latest: dict[int, tuple[float, float, float]] = {}
-        self._lagging: set[int] = set()
         self._pubs: dict[str, Any] = {}
         self._last_state_wall = 0.0
         self._stepping = False
@@ -108,7 +102,6 @@ class SimNode:
         self._progress_wall = 0.0
         self._dt = 1.0 / mission.sim.rate_hz
         self._mic_every = 1
-        self._lag = mission.sim.lag_ticks
         self._sensor_cache: tuple[int, list[tuple[str, bytes]]] | None = None
         # The sensors of the ticks an answer may still be missing for (lag_ticks + 1):
         # with lag 1 an agent stuck on tick k's lost pose needs tick k again, not k + 1.
@@ -120,32 +113,21 @@ class SimNode:
 
     def _on_cmd(self, key: str, cmd: Cmd) -> None:
         robot = self.keys.robot_id_of(key)
-        if robot not in self._answers:
+        if robot is None or not self.scheduler.knows(robot):
             self.drops.drop(key, f"no robot {robot} in this world")
             return
         with self._cv:
-            self._latest[robot] = (cmd.v, cmd.omega, self.world.t)
-            self._peers_seen[robot] = cmd.peers
+            needed = self.scheduler.on_cmd(robot, cmd, self.world.t)
             if cmd.tick >= 0:
-                # The first answer to a tick wins: a repeat may carry later counts.
-                self._answers[robot].setdefault(
-                    cmd.tick, (cmd.v, cmd.omega, cmd.obs_sent, cmd.plans_sent)
-                )
-                if cmd.tick >= self.tick - self._lag:
-                    self._lagging.discard(robot)
-                if self._stepping and cmd.tick == self.tick - self._lag:
+                if self._stepping and needed:
                     self._try_advance()
                 self._cv.notify_all()
 
     def _on_join(self, key: str) -> None:
         robot = self.keys.robot_id_of(key)
-        if robot in self._answers:
+        if robot is not None and self.scheduler.knows(robot):
             with self._cv:
-                if self._stepping and robot not in self._alive:
-                    # A restarted agent answers the current tick, not the one needed
-                    # now: count it in again once it has (see _on_cmd).
-                    self._lagging.add(robot)
-                self._alive.add(robot)
+                self.scheduler.join(robot, running=self._stepping)
                 self._cv.notify_all()
             log.info("agent %d is up", robot)
 
@@ -160,9 +142,9 @@ class SimNode:
 
     def _on_leave(self, key: str) -> None:
         robot = self.keys.robot_id_of(key)
-        if robot in self._answers:
+        if robot is not None and self.scheduler.knows(robot):
             with self._cv:
-                self._alive.discard(robot)
+                self.scheduler.leave(robot)
                 if self._stepping:
                     self._try_advance()
                 self._cv.notify_all()
@@ -186,21 +168,16 @@ class SimNode:
                     payloads.append((f"mic{robot}", encode(MicPacket(t=t, amplitudes=amplitudes))))
                 x, y, yaw = world.pose(robot)
                 payloads.append((f"pose{robot}", encode(Pose(t=t, x=x, y=y, yaw=yaw))))
-            payloads.append(("clock", self._clock_payload(tick, mic=with_mic)))
+            payloads.append(("clock", self._clock_payload(mic=with_mic)))
             self._sensor_cache = (tick, payloads)
             self._recent_sensors.append(self._sensor_cache)
         for name, payload in self._sensor_cache[1]:
             self._pubs[name].put(payload)
 
-    def _clock_payload(self, tick: int, *, mic: bool) -> bytes:
-        sent = [(robot, *self._sent[robot]) for robot in self.robots]
-        clock = Clock(
-            t=self.world.t,
-            tick=tick,
-            lockstep=self.lockstep,
-            sent=sent,
-            phase=self.phase,
-            mic=mic,
+    def _clock_payload(self, *, mic: bool) -> bytes:
+        """The scheduler's tick, with the barrier of the answers applied last."""
+        clock = self.scheduler.clock(
+            self.world.t, lockstep=self.lockstep, phase=self.phase, mic=mic
         )
         return encode(clock)
 
@@ -218,40 +195,8 @@ class SimNode:
 
     def _apply_commands(self, need: int | None) -> None:
         """Set every robot's twist for the coming step; stop robots nobody drives."""
-        world = self.world
-        timeout = self.mission.sim.cmd_timeout_s
         with self._cv:
-            for robot in self.robots:
-                if robot not in self._alive:
-                    world.stop(robot)
-                    continue
-                answer = self._answers[robot].get(need) if need is not None else None
-                if answer is not None:
-                    world.set_command(robot, answer[0], answer[1])
-                    self._sent[robot] = (answer[2], answer[3])
-                    continue
-                latest = self._latest.get(robot)
-                if (
-                    latest is not None
-                    and world.t - latest[2] <= timeout
-                    and (need is None or robot in self._lagging)
-                ):
-                    world.set_command(robot, latest[0], latest[1])
-                else:
-                    world.stop(robot)
-            if need is not None:
-                for answers in self._answers.values():
-                    for old in [tick for tick in answers if tick <= need]:
-                        del answers[old]
-
-    def _answered(self, need: int) -> bool:
-        """Every agent we wait for answered ``need`` (and there is one to wait for).
-
-        With nobody to wait for the world does not run on alone: it would race to the
-        time limit in a blink and report a timeout that no agent took part in.
-        """
-        waited = [r for r in self._alive if r not in self._lagging]
-        return bool(waited) and all(need in self._answers[r] for r in waited)
+            self.scheduler.apply(self.world, need)
 
     def _try_advance(self) -> None:
         """Step the lockstep world as far as the answers allow (caller holds ``_cv``).
@@ -260,24 +205,25 @@ class SimNode:
         hand-over to the main thread; the main thread only watches for stalls.
         """
         world = self.world
+        scheduler = self.scheduler
         while world.phase == "running" and not self.stop.is_set():
-            if not self._alive:
+            if not scheduler.alive:
                 self.reason = "every agent left"
                 log.error("aborting: %s", self.reason)
                 self._aborted = True
                 self._ended.set()
                 return
-            need = self.tick - self._lag
-            if need >= 0 and not self._answered(need):
+            if not scheduler.may_step():
                 return
-            self._apply_commands(need)
+            scheduler.apply(world, scheduler.need)
             world.step(self._dt)
-            self.tick += 1
+            scheduler.stepped()
             self._progress_wall = time.monotonic()
             if world.phase != "running":
                 self._ended.set()
                 return
-            self._publish_sensors(self.tick, with_mic=self.tick % self._mic_every == 0)
+            tick = scheduler.tick
+            self._publish_sensors(tick, with_mic=tick % self._mic_every == 0)
 
     def _run_lockstep(self) -> None:
         """Start the lockstep world, then re-send stalled ticks and stop waiting for laggards."""
@@ -293,16 +239,13 @@ class SimNode:
                 if self._ended.is_set() or self.world.phase != "running":
                     break
                 stalled = time.monotonic() - self._progress_wall
-                need = self.tick - self._lag
                 if stalled >= settings.tick_timeout_s:
-                    late = sorted(
-                        r for r in self._alive - self._lagging if need not in self._answers[r]
-                    )
-                    self._lagging.update(late)
+                    late = self.scheduler.late()
+                    self.scheduler.mark_lagging(late)
                     self.tick_timeouts += 1
                     log.warning(
                         "tick %d: agents %s did not answer in time; not waiting for them",
-                        need,
+                        self.scheduler.need,
                         late,
                     )
                     self._try_advance()
@@ -320,22 +263,19 @@ class SimNode:
             self._publish_sensors(0, with_mic=True)
             self._publish_state()
             with self._cv:
-                others = len(everyone) - 1
-                ready = (
-                    self._alive >= everyone
-                    and self._ready >= self.wait_for
-                    and all(self._peers_seen.get(r, -1) >= others for r in everyone)
-                    and (not self.lockstep or all(0 in self._answers[r] for r in everyone))
+                scheduler = self.scheduler
+                ready = self._ready >= self.wait_for and (
+                    scheduler.handshake_done()
+                    if self.lockstep
+                    else scheduler.alive >= everyone and not scheduler.alone()
                 )
                 if ready:
                     return True
                 self._cv.wait(timeout=0.05)
             if time.monotonic() > deadline:
-                missing = sorted(everyone - self._alive)
-                silent = sorted(r for r in everyone if 0 not in self._answers[r])
-                alone = sorted(
-                    r for r in everyone if self._peers_seen.get(r, -1) < len(everyone) - 1
-                )
+                missing = sorted(everyone - self.scheduler.alive)
+                silent = self.scheduler.silent()
+                alone = self.scheduler.alone()
                 absent = sorted(self.wait_for - self._ready)
                 if missing:
                     self.reason = f"agents {missing} never came up"
@@ -354,16 +294,17 @@ class SimNode:
         settings = self.mission.sim
         dt = 1.0 / settings.rate_hz
         mic_every = max(1, round(settings.rate_hz / settings.mic_rate_hz))
-        lag = settings.lag_ticks
         period = dt / settings.speedup
         next_wall = time.monotonic()
-        self._dt, self._mic_every, self._lag = dt, mic_every, lag
+        self._dt, self._mic_every = dt, mic_every
         if self.lockstep:
             self._run_lockstep()
             return
+        scheduler = self.scheduler
         while world.phase == "running" and not self.stop.is_set():
-            if self.tick > 0:
-                self._publish_sensors(self.tick, with_mic=self.tick % mic_every == 0)
+            tick = scheduler.tick
+            if tick > 0:
+                self._publish_sensors(tick, with_mic=tick % mic_every == 0)
             self._publish_state()
             self._apply_commands(None)
             next_wall += period
@@ -372,7 +313,7 @@ class SimNode:
                 self.stop.wait(delay)
             world.step(dt)
             with self._cv:
-                self.tick += 1
+                scheduler.stepped()
 
     def run(self, conf: zenoh.Config) -> int:
         keys = self.keys
@@ -441,44 +382,26 @@ class SimNode:
         return 0
 
     def summary(self) -> dict[str, Any]:
-        world = self.world
         wall = (
             (self.finished_wall or time.monotonic()) - self.started_wall
             if self.started_wall is not None
             else 0.0
         )
-        stride = max(1, round(TRAJECTORY_PERIOD_S * self.mission.sim.rate_hz))
-        return {
-            "case": self.case_name,
-            "phase": self.phase,
-            "reason": self.reason,
-            "who": world.who,
-            "mission_time_s": world.t,
-            "ideal_time_s": world.ideal_time_s(self.mission.agent.nominal_speed_mps),
-            "collisions": world.collisions,
-            "robots": len(self.robots),
-            "ticks": self.tick,
-            "sim_wall_time_s": wall,
-            "tick_timeouts": self.tick_timeouts,
-            "cpu_s": _cpu_seconds(),
-            "dropped_messages": dict(self.drops.counts),
-            "dropped_total": self.drops.total,
-            "source": list(world.source),
-            "noise": self.mission.source.noise,
-            "starts": [[b.start_x, b.start_y] for b in world.robots],
-            "trajectories": [
-                [list(p) for p in track[::stride]] + ([list(track[-1])] if track else [])
-                for track in world.trajectories
-            ],
-        }
+        return sim_summary(
+            self.world,
+            self.mission,
+            case_name=self.case_name,
+            phase=self.phase,
+            reason=self.reason,
+            ticks=self.scheduler.tick,
+            wall_s=wall,
+            tick_timeouts=self.tick_timeouts,
+            cpu_s=cpu_seconds(),
+            dropped=self.drops.counts,
+        )
 
     def _write_summary(self) -> None:
         if self.summary_path is None:
             return
         self.summary_path.parent.mkdir(parents=True, exist_ok=True)
         self.summary_path.write_text(json.dumps(self.summary()) + "\n")
-
-
-def _cpu_seconds() -> float:
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime

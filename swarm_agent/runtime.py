@@ -11,15 +11,12 @@ Two ways to be driven:
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
 import queue
-import resource
 import threading
 import time
-from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +28,7 @@ from swarm_agent.clock import Clock, SimulatedClock, WallClock
 from swarm_agent.core import AgentCore, DecisionRequest, Gap, StepOutput
 from swarm_agent.faults import LinkFaults
 from swarm_agent.history import parse_range, range_parameters
+from swarm_agent.lockstep import AgentDriver
 from swarm_agent.protocol import (
     Clock as ClockMessage,
 )
@@ -46,6 +44,7 @@ from swarm_agent.protocol import (
     Pose,
     encode,
 )
+from swarm_agent.report import agent_report, cpu_seconds
 from swarm_agent.transport import (
     LeaveCheck,
     fast_publisher,
@@ -98,7 +97,8 @@ class AgentNode:
         self.link_faults = link_faults or LinkFaults(())
         self.keys = keys
         self.robot_id = core.robot_id
-        self.clock: Clock = SimulatedClock() if simulated_clock else WallClock()
+        self.driver = AgentDriver(core)
+        self.clock: Clock = self.driver.clock if simulated_clock else WallClock()
         self.exit_on_end = exit_on_end
         self.stats_path = stats_path
         self.drops = DropCounter(log)
@@ -112,16 +112,13 @@ class AgentNode:
         self._pending = 0
         self._peers: set[int] = set()
         self._executor: ThreadPoolExecutor | None = None
-        self._last_step_t: float | None = None
         self._cmd_pub: Any = None
         self._obs_pub: Any = None
         self._plan_pub: Any = None
         self._belief_pub: Any = None
         self._end_seen_at: float | None = None
         self._ended_t: float | None = None  # clock time when this agent saw the end
-        self._recent: deque[tuple[int, float, StepOutput]] = deque(maxlen=8)
         self._simulated = simulated_clock
-        self._early: list[Pose | MicPacket] = []
         if not simulated_clock:
             core.mission_timeout_s = MISSION_SILENCE_S
         self._session: Any = None
@@ -136,40 +133,12 @@ class AgentNode:
     def _on_sensor(self, _key: str, message: Pose | MicPacket) -> None:
         with self._arrived:
             if self._simulated:
-                self._early.append(message)
+                self.driver.on_sensor(message)
                 self._arrived.notify_all()
             elif isinstance(message, Pose):
                 self.core.on_pose(message, self.clock.now())
             else:
                 self.core.on_mic(message, self.clock.now())
-
-    def _have_sensors(self, message: ClockMessage) -> bool:
-        # The tick's own packets (the same float the simulator stamped), not later ones.
-        pose = any(isinstance(m, Pose) and m.t == message.t for m in self._early)
-        mic = not message.mic or any(
-            isinstance(m, MicPacket) and m.t == message.t for m in self._early
-        )
-        return pose and mic
-
-    def _release_early(self, now: float) -> None:
-        """Hand over sensor messages stamped up to ``now``, in time order.
-
-        Zenoh delivers each subscriber's samples in order but not in order across
-        subscribers, and with lag_ticks = 1 the simulator may publish tick k+1 before this
-        agent handled tick k. So, with a simulated clock, poses and microphone packets
-        wait in a buffer for the tick they belong to.
-        """
-        if not self._early:
-            return
-        due = [m for m in self._early if m.t <= now]
-        self._early = [m for m in self._early if m.t > now]
-        # Poses before microphone packets of the same time: a sample takes the pose of
-        # its own tick, whichever subscriber happened to deliver first.
-        for message in sorted(due, key=lambda m: (m.t, isinstance(m, MicPacket))):
-            if isinstance(message, Pose):
-                self.core.on_pose(message, now)
-            else:
-                self.core.on_mic(message, now)
 
     def _on_mission(self, _key: str, state: MissionState) -> None:
         with self._lock:
@@ -388,7 +357,7 @@ class AgentNode:
         """A bug must not leave the last command standing: log, answer zero, go on."""
         log.exception("tick %d failed; the robot stops", message.tick)
         stopped = StepOutput(0.0, 0.0, "stopped")
-        self._recent.clear()
+        self.driver.recent.clear()
         self._publish(stopped, message.t, message.tick)
 
     def _enqueue(self, message: ClockMessage | _Deferred) -> None:
@@ -397,10 +366,8 @@ class AgentNode:
         self._ticks.put(message)
 
     def _ready(self, message: ClockMessage) -> bool:
-        if not message.lockstep:
-            return True
         with self._lock:
-            return self._have_sensors(message) and self.core.missing_for(message.sent) == 0
+            return self.driver.ready(message)
 
     def _tick_loop(self) -> None:
         while not self.stop.is_set():
@@ -424,31 +391,22 @@ class AgentNode:
                     self._pending -= 1
 
     def _handle_tick(self, message: ClockMessage, *, inline: bool = False) -> None:
-        clock = self.clock
-        assert isinstance(clock, SimulatedClock)
-        if message.tick == clock.tick and self._recent:
+        driver = self.driver
+        if driver.is_repeat(message):
             # A repeated tick (the simulator re-asks while it waits): answer again, and
             # the ticks before it too, since with lag_ticks = 1 it waits for an older one.
-            for tick, t, out in list(self._recent):
+            for tick, t, out in list(driver.recent):
                 self._publish(out, t, tick, commands_only=True)
             return
         with self._lock:
-            if not clock.advance(message.t, message.tick):
+            if not driver.begin(message):
                 return
-            if not message.lockstep:
-                self._release_early(message.t)
         if message.phase is not None and message.phase != self.core.phase:
             self._on_mission(self.keys.clock, MissionState(phase=message.phase, t=message.t))
-        if message.lockstep and inline:
-            # ``_ready`` found everything here: apply it without the waits.
-            with self._lock:
-                self._release_early(message.t)
-                self.core.release(message.sent, message.t)
-        elif message.lockstep:
-            self._await_barrier(message)
-        else:
-            with self._lock:
-                self.core.release_all(message.t)
+        if message.lockstep and not inline:
+            self._await_barrier(message)  # waits for what ``_ready`` found missing
+        with self._lock:
+            driver.apply_barrier(message)
         out, request = self._control_step(message.t)
         if request is not None:
             if not message.lockstep:
@@ -471,14 +429,14 @@ class AgentNode:
         """Wait (bounded) for the tick's own sensors and the peer messages it names."""
         deadline = time.monotonic() + BARRIER_TIMEOUT_S
         with self._arrived:
-            while not self._have_sensors(message):
+            while not self.driver.has_sensors(message):
                 remaining = deadline - time.monotonic()
                 if remaining <= 0 or self.stop.is_set():
                     self.core.stats.barrier_timeouts += 1
                     log.warning("tick %d: no pose or microphone packet of this tick", message.tick)
                     break
                 self._arrived.wait(remaining)
-            self._release_early(message.t)
+            self.driver.release_sensors(message.t)
             started = time.monotonic()
             while (missing := self.core.missing_for(message.sent)) > 0:
                 if time.monotonic() - started >= FETCH_AFTER_S:
@@ -495,17 +453,12 @@ class AgentNode:
                     )
                     break
                 self._arrived.wait(remaining)
-            self.core.release(message.sent, message.t)
 
     # -- control -------------------------------------------------------------------------
 
     def _control_step(self, now: float) -> tuple[StepOutput, DecisionRequest | None]:
-        dt = 0.0 if self._last_step_t is None else max(0.0, now - self._last_step_t)
-        self._last_step_t = now
         with self._lock:
-            out = self.core.step(now, dt)
-            request = self.core.begin_decision(now) if out.wants_decision else None
-            gaps = self.core.take_gaps()
+            out, request, gaps = self.driver.control_step(now)
         if gaps:
             self._request(gaps)
         return out, request
@@ -565,19 +518,7 @@ class AgentNode:
                 self._obs_pub.put(encode(out.obs))
             if out.plan is not None:
                 self._plan_pub.put(encode(out.plan))
-        core = self.core
-        cmd = Cmd(
-            t=now,
-            v=out.v,
-            omega=out.omega,
-            tick=tick,
-            obs_sent=core.obs_sent,
-            plans_sent=core.plans_sent,
-            peers=len(self._peers),
-            pose_t=core.pose.t if core.pose is not None else -1.0,
-        )
-        if tick >= 0 and not commands_only:
-            self._recent.append((tick, now, out))
+        cmd = self.driver.answer(out, now, tick, peers=len(self._peers), repeat=commands_only)
         self._cmd_pub.put(encode(cmd))
 
     def _send_stop(self) -> None:
@@ -719,28 +660,9 @@ class AgentNode:
 
     def _write_stats(self) -> None:
         stats = self.core.stats
-        report = {
-            "robot": self.robot_id,
-            "algorithm": self.core.algorithm.name,
-            "phase": self.core.phase,
-            "abort_reason": self.core.abort_reason,  # when this agent ended it itself
-            "dropped_messages": dict(self.drops.counts),
-            "dropped_total": self.drops.total,
-            "signal_dropped": self.core.pipeline.dropped,
-            "signal_accepted": self.core.pipeline.accepted,
-            "cpu_s": _cpu_seconds(),
-            "plans_sent": self.core.plans_sent,
-            "obs_sent": self.core.obs_sent,
-            "ended_t": self._ended_t,
-            # Own batches' send times by seq, and the seqs held of every robot: whether
-            # every observation reached every peer can be read off the reports.
-            "obs_stamps": [
-                batch.stamp
-                for _, batch in sorted(self.core.archive.batches.get(self.robot_id, {}).items())
-            ],
-            "held_obs": {str(r): runs for r, runs in self.core.archive.held_runs().items()},
-            **dataclasses.asdict(stats),
-        }
+        report = agent_report(
+            self.core, dropped=self.drops.counts, ended_t=self._ended_t, cpu_s=cpu_seconds()
+        )
         log.info(
             "robot %d done: %d decisions, %d samples, %d malformed messages dropped",
             self.robot_id,
@@ -751,8 +673,3 @@ class AgentNode:
         if self.stats_path is not None:
             self.stats_path.parent.mkdir(parents=True, exist_ok=True)
             self.stats_path.write_text(json.dumps(report, indent=2) + "\n")
-
-
-def _cpu_seconds() -> float:
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
