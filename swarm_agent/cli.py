@@ -11,10 +11,9 @@ from threadpoolctl import threadpool_limits
 
 from swarm_agent import __version__
 from swarm_agent.algorithms import registry
-from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import MissionFile, load_mission
 from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
-from swarm_agent.core import AgentCore
+from swarm_agent.core import build_core
 from swarm_agent.errors import ConfigError, SwarmSearchError
 from swarm_agent.faults import AGENT_KEYS, add_net_fault_argument, link_faults_from
 from swarm_agent.protocol import Keys
@@ -56,23 +55,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_net_fault_argument(parser, AGENT_KEYS)
     add_zenoh_arguments(parser)
     return parser
-
-
-def build_core(
-    robot_id: int,
-    mission: MissionFile,
-    algorithm_name: str,
-    seed: int,
-    *,
-    simulated_clock: bool = True,
-    robots: int | None = None,
-) -> AgentCore:
-    settings = mission.agent
-    calibration = AmplitudeCalibration.from_settings(settings.calibration, robot_id)
-    algorithm = registry.create_for_mission(algorithm_name, mission, robot_id, seed, robots=robots)
-    return AgentCore(
-        robot_id, settings, mission.arena, algorithm, calibration, barriers=simulated_clock
-    )
 
 
 def main(argv: list[str] | None = None) -> int:

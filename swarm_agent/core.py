@@ -16,9 +16,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from swarm_agent.algorithms import registry
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
 from swarm_agent.calibration import AmplitudeCalibration
-from swarm_agent.config import AgentSettings, Arena
+from swarm_agent.config import AgentSettings, Arena, MissionFile
 from swarm_agent.geofence import Geofence
 from swarm_agent.history import ObsArchive, PlanHistory, SeqWindow, runs_missing
 from swarm_agent.navigation import Navigator, Neighbour
@@ -639,3 +640,22 @@ class AgentCore:
         """The algorithm failed; try again on the next step."""
         self.deciding = False
         self.hold_until = -math.inf
+
+
+def build_core(
+    robot_id: int,
+    mission: MissionFile,
+    algorithm_name: str,
+    seed: int,
+    *,
+    simulated_clock: bool = True,
+    robots: int | None = None,
+) -> AgentCore:
+    """The core of robot ``robot_id`` as ``swarm-agent`` builds it from a mission file:
+    its calibration, its seeded algorithm; barriers with a simulated clock."""
+    settings = mission.agent
+    calibration = AmplitudeCalibration.from_settings(settings.calibration, robot_id)
+    algorithm = registry.create_for_mission(algorithm_name, mission, robot_id, seed, robots=robots)
+    return AgentCore(
+        robot_id, settings, mission.arena, algorithm, calibration, barriers=simulated_clock
+    )

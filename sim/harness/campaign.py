@@ -10,6 +10,7 @@ its ``RunSpec`` (seed included), which is what ``rerun`` repeats.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import logging
 import os
@@ -18,14 +19,27 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from sim.harness.boxplots import plot_mission_times
+from sim.harness.executors import check_jobs, default_jobs, open_executor
 from sim.harness.plotting import plot_trajectories
 from sim.harness.report import format_csv, format_markdown, format_table, summarise
-from sim.harness.runner import RunSpec, run_mission
+from sim.harness.runner import (
+    BACKENDS,
+    INPROCESS,
+    LEGACY_BACKENDS,
+    PROCESSES,
+    RunOutcome,
+    RunSpec,
+    check_backend,
+    resolve_world,
+    run_mission,
+    simulate,
+    store_run,
+)
 from swarm_agent.algorithms import registry
 from swarm_agent.config import Case, MissionFile, load_mission
 from swarm_agent.console import LEVELS, stop_on_signals
@@ -64,6 +78,7 @@ def plan_campaign(
     seed: int | None = None,
     runs: int | None = None,
     record: bool = True,
+    backend: str = PROCESSES,
 ) -> list[RunSpec]:
     """Every run of the campaign, in the order they run: case, algorithm, noise, run."""
     campaign = mission.campaign
@@ -86,6 +101,7 @@ def plan_campaign(
             case_in_file=bool(mission.cases),
             record=record,
             faults=tuple(mission.mission.faults),
+            backend=backend,
         )
         for case in select_cases(mission, campaign.cases)
         for algorithm in algorithms
@@ -131,11 +147,15 @@ def execute(
     *,
     results: list[dict[str, Any]] | None = None,
     keep_interrupted: bool = False,
+    jobs: int = 1,
+    executor: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every spec not in ``results`` yet; returns all results, old and new.
+    """Run every spec not in ``results`` yet; returns all results, old and new, in plan order.
 
     A run cut short by ``stop`` is left out, so that a resumed campaign runs it again;
-    ``keep_interrupted`` records it (as aborted) instead, for a one-off ``run``.
+    ``keep_interrupted`` records it (as aborted) instead, for a one-off ``run``. With
+    ``jobs`` > 1 or an ``executor`` (``dask://HOST:PORT``) runs go to a pool
+    (``sim.harness.executors``); results are written as each one ends.
 
     Progress is logged after each run: runs done, successes so far, time left (from the
     mean wall time of the runs made in this session).
@@ -146,14 +166,10 @@ def execute(
     if finished:
         log.info("%d of %d runs already in %s: skipping them", len(specs) - len(todo),
                  len(specs), out / RESULTS)  # fmt: skip
-    started = time.monotonic()
-    for done, spec in enumerate(todo, start=1):
-        if stop.is_set():
-            break
-        outcome = run_mission(spec, out, stop)
-        if stop.is_set() and not keep_interrupted:
-            log.warning("run %s interrupted: not recorded, it runs again next time", spec.run_id)
-            break
+    order = {spec.run_id: index for index, spec in enumerate(specs)}
+    progress = _Progress(len(specs), len(todo))
+
+    def record(outcome: RunOutcome) -> None:
         result = outcome.result
         if outcome.summary:
             png = plot_trajectories(
@@ -161,17 +177,86 @@ def execute(
             )
             result["plot"] = str(png)
         results.append(result)
+        results.sort(key=lambda r: order.get(r["run_id"], len(order)))
         write_results(out, results)
-        total = len(results)
+        progress.log(outcome.spec, result, results)
+
+    if jobs == 1 and executor is None:
+        for spec in todo:
+            if stop.is_set():
+                break
+            outcome = run_mission(spec, out, stop)
+            if stop.is_set() and not keep_interrupted:
+                log.warning(
+                    "run %s interrupted: not recorded, it runs again next time", spec.run_id
+                )
+                break
+            record(outcome)
+        return results
+    if todo:
+        _execute_pooled(todo, out, stop, record, jobs=jobs, executor=executor)
+    return results
+
+
+def _execute_pooled(
+    todo: Sequence[RunSpec],
+    out: Path,
+    stop: threading.Event,
+    record: Callable[[RunOutcome], None],
+    *,
+    jobs: int,
+    executor: str | None,
+) -> None:
+    """Submit every run to the pool; record each as it ends, until done or ``stop``."""
+    backend = todo[0].backend
+    with open_executor(backend, jobs, executor) as pool:
+        pending: dict[concurrent.futures.Future[RunOutcome], RunSpec] = {}
+        for spec in todo:
+            if backend == INPROCESS:
+                mission, case = resolve_world(spec)
+                future = pool.submit(simulate, spec, mission, case)
+            else:
+                future = pool.submit(run_mission, spec, out, stop)
+            pending[future] = spec
+        while pending:
+            done, _ = concurrent.futures.wait(
+                pending, timeout=0.2, return_when=concurrent.futures.FIRST_COMPLETED
+            )
+            if stop.is_set():
+                for future in pending:
+                    future.cancel()  # runs under way finish; the rest run next time
+            for future in done:
+                spec = pending.pop(future)
+                if future.cancelled():
+                    continue
+                outcome = future.result()
+                if backend == INPROCESS:
+                    outcome = store_run(outcome, out)
+                elif stop.is_set():
+                    continue  # cut short: it runs again next time
+                record(outcome)
+            pending = {f: s for f, s in pending.items() if not f.cancelled()}
+
+
+class _Progress:
+    """One log line per finished run, with an estimate of the time left."""
+
+    def __init__(self, planned: int, todo: int) -> None:
+        self.planned = planned
+        self.todo = todo
+        self.done = 0
+        self.started = time.monotonic()
+
+    def log(self, spec: RunSpec, result: dict[str, Any], results: list[dict[str, Any]]) -> None:
+        self.done += 1
         successes = sum(bool(r["success"]) for r in results)
-        left = (time.monotonic() - started) / done * (len(todo) - done)
+        left = (time.monotonic() - self.started) / self.done * (self.todo - self.done)
         log.info(
             "[%d/%d] %s: %s in %.1f s (ideal %.1f s), wall %.1f s | %d/%d found so far, "
             "about %s left",
-            total, len(specs), spec.run_id, result["outcome"], result["mission_time_s"],
-            result["ideal_time_s"], result["wall_time_s"], successes, total, _eta(left),
+            len(results), self.planned, spec.run_id, result["outcome"], result["mission_time_s"],
+            result["ideal_time_s"], result["wall_time_s"], successes, len(results), _eta(left),
         )  # fmt: skip
-    return results
 
 
 def write_reports(out: Path, results: list[dict[str, Any]], mission: MissionFile) -> list[Path]:
@@ -214,11 +299,43 @@ def _machine() -> dict[str, Any]:
 # -- commands -------------------------------------------------------------------------------
 
 
+def add_backend_argument(parser: argparse.ArgumentParser) -> None:
+    """``--backend``, shared by ``run`` and ``campaign``."""
+    parser.add_argument(
+        "--backend",
+        type=_backend,
+        default=PROCESSES,
+        metavar="{" + ",".join(BACKENDS) + "}",
+        help=(
+            "processes: swarm-sim and one swarm-agent process per robot over Zenoh (default); "
+            "inprocess: the same world and agent cores in one Python process, lockstep only, "
+            "the same outcome and trajectories (docs/architecture.md); fake-epuck: the lab's "
+            "stack on fake robots, in real time: swarm-fake-epuck (TCP, the e-puck2 "
+            "protocol), swarm-epuck-bridge, swarm-supervisor, agents on the wall clock"
+        ),
+    )
+
+
+def _backend(text: str) -> str:
+    name = LEGACY_BACKENDS.get(text, text)
+    if name not in BACKENDS:
+        raise argparse.ArgumentTypeError(f"unknown backend {text!r}; one of {', '.join(BACKENDS)}")
+    return name
+
+
 def campaign_command(args: argparse.Namespace) -> int:
     mission = load_mission(args.config)
     specs = plan_campaign(
-        args.config, mission, seed=args.seed, runs=args.runs, record=not args.no_record
+        args.config,
+        mission,
+        seed=args.seed,
+        runs=args.runs,
+        record=not args.no_record and args.backend != INPROCESS,
+        backend=args.backend,
     )
+    for spec in specs:
+        check_backend(spec)
+    jobs = check_jobs(args.jobs if args.jobs is not None else default_jobs(args.backend))
     out: Path = args.out or Path("runs") / f"{mission.mission.name}-campaign"
     out.mkdir(parents=True, exist_ok=True)
     previous = read_results(out)
@@ -226,7 +343,9 @@ def campaign_command(args: argparse.Namespace) -> int:
     stop_on_signals(stop, log, "stopping the current run; start again with the same --out")
     log.info("campaign: %d runs (%s) -> %s", len(specs), _describe(specs), out)
     began = time.strftime("%Y-%m-%d %H:%M:%S")
-    results = execute(specs, mission, out, stop, results=previous)
+    results = execute(
+        specs, mission, out, stop, results=previous, jobs=jobs, executor=args.executor
+    )
     written = write_reports(out, results, mission)
     record = {
         "command": " ".join(["swarm-mission", *sys.argv[1:]]),
@@ -312,6 +431,23 @@ def add_parsers(commands: Any) -> None:
     campaign.add_argument("--seed", type=int, help="seed of run 0; run i uses seed + i")
     campaign.add_argument(
         "--no-record", action="store_true", help="do not record runs (MCAP; about 30 %% faster)"
+    )
+    add_backend_argument(campaign)
+    campaign.add_argument(
+        "--jobs",
+        type=int,
+        help=(
+            "runs at once (default: the core count with --backend inprocess, one run at a "
+            "time otherwise); in-process runs go to worker processes with one BLAS thread each"
+        ),
+    )
+    campaign.add_argument(
+        "--executor",
+        metavar="dask://HOST:PORT",
+        help=(
+            "submit the runs to a running Dask scheduler instead (--backend inprocess; needs "
+            "the dask extra); see docs/campaigns.md"
+        ),
     )
     campaign.add_argument("--log-level", choices=LEVELS, default="info")
 

@@ -12,10 +12,11 @@ from pathlib import Path
 from typing import Any
 
 from sim.harness import campaign, faultstudy
+from sim.harness.campaign import add_backend_argument
 from sim.harness.faults import parse_run_faults
 from sim.harness.replay import add_parsers as add_replay_parser
 from sim.harness.report import format_markdown, format_table, summarise
-from sim.harness.runner import BACKENDS, RunSpec
+from sim.harness.runner import FAKE_EPUCK, RunSpec, check_backend
 from sim.harness.scan import add_scan_parser
 from swarm_agent import __version__
 from swarm_agent.config import NOISE_VARIANTS, MissionFile, load_mission
@@ -59,16 +60,7 @@ def add_run_parser(commands: Any) -> None:
     run.add_argument("--noise", choices=NOISE_VARIANTS, help="noise variant (default: the file's)")
     run.add_argument("--case", action="append", default=[], help="run only this case (repeatable)")
     run.add_argument("--clock", choices=("lockstep", "realtime"), help="override sim.clock")
-    run.add_argument(
-        "--backend",
-        choices=BACKENDS,
-        default="sim",
-        help=(
-            "sim: swarm-sim plays robots, mocap and judge (default); fake-epuck: the lab's "
-            "stack on fake robots, in real time: swarm-fake-epuck (TCP, the e-puck2 "
-            "protocol), swarm-epuck-bridge, swarm-supervisor, agents on the wall clock"
-        ),
-    )
+    add_backend_argument(run)
     run.add_argument(
         "--fault",
         action="append",
@@ -110,7 +102,7 @@ def _check(args: argparse.Namespace, mission: MissionFile) -> tuple[str, int, st
     seed = mission.mission.seed if args.seed is None else args.seed
     if seed < 0:
         raise ConfigError("--seed", "must be 0 or more")
-    if args.backend == "fake-epuck" and args.clock is not None:
+    if args.backend == FAKE_EPUCK and args.clock is not None:
         raise ConfigError("--clock", "fake robots run on the wall clock; drop --clock")
     return algorithm, runs, noise, seed
 
@@ -146,6 +138,7 @@ def run_command(args: argparse.Namespace) -> int:
         for index in range(runs)
     ]
     for spec in specs:
+        check_backend(spec)
         try:
             parse_run_faults(spec.faults, spec.robots, spec.backend)
         except ValueError as error:

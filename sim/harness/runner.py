@@ -21,6 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
+from sim.engine import run_inprocess
 from sim.harness.faults import (
     FaultInjector,
     agent_fault_args,
@@ -30,6 +33,8 @@ from sim.harness.faults import (
 )
 from sim.harness.ports import free_tcp_port, unique_namespace
 from sim.harness.processes import Child, console_script, send_signal, spawn, stop_all
+from swarm_agent.config import Case, MissionFile, load_mission, replace
+from swarm_agent.errors import ConfigError
 from swarm_agent.faults import BRIDGE_TARGET, SIM_TARGET, Fault, ProcessFault
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import zenoh_config
@@ -42,7 +47,10 @@ JUDGE_ALONE_S = 3.0
 RECORDER_READY_S = 10.0
 RECORDING_FILE = "recording.mcap"
 RECORDER_EXIT_S = 10.0
-SUMMARY_FILES = {"sim": "sim.json", "fake-epuck": "supervisor.json"}
+PROCESSES, INPROCESS, FAKE_EPUCK = "processes", "inprocess", "fake-epuck"
+BACKENDS = (PROCESSES, INPROCESS, FAKE_EPUCK)
+LEGACY_BACKENDS = {"sim": PROCESSES}  # results written before the in-process engine
+SUMMARY_FILES = {PROCESSES: "sim.json", INPROCESS: "sim.json", FAKE_EPUCK: "supervisor.json"}
 
 
 @dataclass(frozen=True)
@@ -62,7 +70,7 @@ class RunSpec:
     lease_ms: int | None = None
     case_in_file: bool = True
     extra_agent_args: tuple[str, ...] = ()
-    backend: str = "sim"
+    backend: str = "processes"
     record: bool = True
     faults: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()  # extra endpoints every process connects to, e.g. a router
@@ -88,14 +96,18 @@ class RunSpec:
         fields["extra_agent_args"] = tuple(fields.get("extra_agent_args", ()))
         fields["faults"] = tuple(fields.get("faults", ()))
         fields["connect"] = tuple(fields.get("connect", ()))
+        fields["backend"] = LEGACY_BACKENDS.get(fields.get("backend", ""), fields.get("backend"))
         return cls(**fields)
 
 
 @dataclass
 class RunOutcome:
+    """A run's results row, the judge's summary and every agent's report."""
+
     spec: RunSpec
     result: dict[str, Any]
     summary: dict[str, Any] = field(default_factory=dict)
+    reports: list[dict[str, Any]] = field(default_factory=list)
 
 
 def lease_ms(spec: RunSpec) -> int:
@@ -120,9 +132,6 @@ def zenoh_args(spec: RunSpec, namespace: str) -> list[str]:
 def _wall_limit(spec: RunSpec) -> float:
     # Real time may be as slow as 1x; lockstep is much faster. Leave room for set-up.
     return spec.time_limit_s * 1.5 + 60.0
-
-
-BACKENDS = ("sim", "fake-epuck")
 
 
 def _sim_commands(
@@ -197,8 +206,78 @@ def _fake_lab_commands(
 
 def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutcome:
     """Run one mission to its end and clean up every process, whatever happens."""
+    check_backend(spec)
+    if spec.backend == INPROCESS:
+        mission, case = resolve_world(spec)
+        return store_run(simulate(spec, mission, case), out_dir)
+    return _run_processes(spec, out_dir, stop)
+
+
+def check_backend(spec: RunSpec) -> None:
+    """What a backend cannot run is one line naming ``--backend``, before any run."""
     if spec.backend not in BACKENDS:
-        raise ValueError(f"unknown backend {spec.backend!r}")
+        raise ConfigError(
+            "--backend", f"unknown backend {spec.backend!r}; one of {', '.join(BACKENDS)}"
+        )
+    if spec.backend != INPROCESS:
+        return
+    if spec.faults:
+        raise ConfigError("--backend", f"{spec.run_id}: inprocess runs no faults; use processes")
+    if spec.clock == "realtime":
+        raise ConfigError("--backend", "inprocess runs the lockstep clock only; use processes")
+    if spec.extra_agent_args or spec.connect:
+        raise ConfigError("--backend", "inprocess takes no agent arguments or endpoints")
+
+
+def resolve_world(spec: RunSpec) -> tuple[MissionFile, Case]:
+    """The mission and case of ``spec``, with its overrides, as the processes resolve them."""
+    mission = load_mission(spec.config)
+    mission = replace(mission, source=replace(mission.source, noise=spec.noise))
+    if spec.clock:
+        mission = replace(mission, sim=replace(mission.sim, clock=spec.clock))
+    if spec.case_in_file:
+        case = mission.case(spec.case)
+    else:
+        case = Case(name=spec.case, start=(0.0, 0.0), source=mission.source.position)
+    if mission.sim.clock != "lockstep" and spec.backend == INPROCESS:
+        raise ConfigError("sim.clock", "--backend inprocess runs the lockstep clock only")
+    return mission, case
+
+
+def simulate(spec: RunSpec, mission: MissionFile, case: Case) -> RunOutcome:
+    """One in-process run: a pure function of its inputs (bar the wall and CPU times), so
+    it can run in a worker process or on a Dask cluster; ``store_run`` writes its files."""
+    started = time.monotonic()
+    with threadpool_limits(limits=1):
+        run = run_inprocess(
+            mission, case, robots=spec.robots, seed=spec.seed, algorithm=spec.algorithm
+        )
+    wall = time.monotonic() - started
+    result = build_result(
+        spec,
+        run.summary,
+        run.reports,
+        wall=wall,
+        exit_codes={},
+        namespace="",
+        run_dir=None,
+    )
+    return RunOutcome(spec, result, run.summary, run.reports)
+
+
+def store_run(outcome: RunOutcome, out_dir: Path) -> RunOutcome:
+    """Write an in-process run's summary and reports where the processes write theirs."""
+    run_dir = out_dir / "runs" / outcome.spec.run_id
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / SUMMARY_FILES[INPROCESS]).write_text(json.dumps(outcome.summary) + "\n")
+    for robot, report in enumerate(outcome.reports):
+        (run_dir / f"agent-{robot}.json").write_text(json.dumps(report, indent=2) + "\n")
+    outcome.result["dir"] = str(run_dir)
+    return outcome
+
+
+def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutcome:
+    """The run as OS processes over Zenoh."""
     faults = parse_run_faults(spec.faults, spec.robots, spec.backend)
     run_id = spec.run_id
     run_dir = out_dir / "runs" / run_id
@@ -285,6 +364,39 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     hit = [f for f, _ in applied_process_faults(applied) if f.target == SIM_TARGET]
     if hit and phase != "found":
         reason = f"{reason} after fault {hit[0]}"
+    result = build_result(
+        spec,
+        summary,
+        reports,
+        wall=wall,
+        exit_codes={c.name: c.returncode for c in children},
+        namespace=namespace,
+        run_dir=run_dir,
+        phase=phase,
+        reason=reason,
+        recording=recording if spec.record and recording.exists() else None,
+        faults=applied,
+    )
+    return RunOutcome(spec, result, summary, reports)
+
+
+def build_result(
+    spec: RunSpec,
+    summary: dict[str, Any],
+    reports: list[dict[str, Any]],
+    *,
+    wall: float,
+    exit_codes: dict[str, int | None],
+    namespace: str,
+    run_dir: Path | None,
+    phase: str | None = None,
+    reason: str | None = None,
+    recording: Path | None = None,
+    faults: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """The results row of one run, whichever backend ran it."""
+    phase = phase if phase is not None else summary.get("phase", "aborted")
+    reason = reason if reason is not None else summary.get("reason", "")
     mission_time = float(summary.get("mission_time_s", math.nan))
     ideal = float(summary.get("ideal_time_s", math.nan))
     success = phase == "found"
@@ -292,8 +404,8 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     dropped = {"sim": int(summary.get("dropped_total", 0))}
     for robot, report in enumerate(reports):
         dropped[f"agent-{robot}"] = int(report.get("dropped_total", 0))
-    result: dict[str, Any] = {
-        "run_id": run_id,
+    return {
+        "run_id": spec.run_id,
         "case": spec.case,
         "algorithm": spec.algorithm,
         "noise": spec.noise,
@@ -314,15 +426,14 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
         "decisions": sum(int(a.get("decisions", 0)) for a in reports),
         "samples": sum(int(a.get("samples", 0)) for a in reports),
         "dropped_messages": dropped,
-        "exit_codes": {c.name: c.returncode for c in children},
+        "exit_codes": exit_codes,
         "namespace": namespace,
-        "dir": str(run_dir),
-        "recording": str(recording) if spec.record and recording.exists() else None,
-        "faults": applied,
+        "dir": str(run_dir) if run_dir is not None else None,
+        "recording": str(recording) if recording is not None else None,
+        "faults": faults or [],
         "ended_wall": time.time(),
         "spec": spec.to_dict(),
     }
-    return RunOutcome(spec, result, summary)
 
 
 def _observer_config(endpoint: str, lease: int) -> Any:

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from sim.harness.ports import free_tcp_port, unique_namespace
-from sim.harness.runner import BACKENDS, RunSpec, run_mission
+from sim.harness.runner import BACKENDS, PROCESSES, RunSpec, run_mission
 from sim.maps.field_map import FieldSamples, write_samples
 from swarm_agent.algorithms import registry
 from swarm_agent.algorithms.lawnmower import Lawnmower, LawnmowerParams, path_length
@@ -89,8 +89,11 @@ def add_scan_parser(commands: Any) -> None:
     scan.add_argument(
         "--backend",
         choices=BACKENDS,
-        default="sim",
-        help="sim (default) or fake-epuck: the lab's stack on a fake robot, in real time",
+        default=PROCESSES,
+        help=(
+            "processes (default), inprocess (lockstep, one Python process) or fake-epuck: "
+            "the lab's stack on a fake robot, in real time"
+        ),
     )
     scan.add_argument("--dir", type=Path, help="logs and derived mission (default: runs/scan-...)")
     scan.add_argument("--log-level", choices=LEVELS, default="info")
