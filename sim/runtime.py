@@ -54,6 +54,7 @@ log = logging.getLogger("sim")
 
 STATE_REPEAT_WALL_S = 0.5
 RETRANSMIT_WALL_S = 0.2
+HANDSHAKE_REPEAT_WALL_S = 0.05  # tick 0 while the simulator waits for its agents
 
 
 class SimNode:
@@ -259,8 +260,14 @@ class SimNode:
         deadline = time.monotonic() + self.mission.sim.wait_for_agents_s
         everyone = set(self.robots)
         log.info("waiting for agents %s on %s", sorted(everyone), self.keys.prefix)
+        next_send = time.monotonic()
         while not self.stop.is_set():
-            self._publish_sensors(0, with_mic=True)
+            # Tick 0 on a fixed schedule: every answer wakes this loop (to check whether
+            # all are in), and re-sending on each wake-up took the cores from agents still
+            # starting (measured: 560 tick-0 clocks a second with 4 agents).
+            if time.monotonic() >= next_send:
+                self._publish_sensors(0, with_mic=True)
+                next_send = time.monotonic() + HANDSHAKE_REPEAT_WALL_S
             self._publish_state()
             with self._cv:
                 scheduler = self.scheduler
@@ -271,7 +278,7 @@ class SimNode:
                 )
                 if ready:
                     return True
-                self._cv.wait(timeout=0.05)
+                self._cv.wait(timeout=max(0.0, next_send - time.monotonic()))
             if time.monotonic() > deadline:
                 missing = sorted(everyone - self.scheduler.alive)
                 silent = self.scheduler.silent()

@@ -18,6 +18,17 @@ settings.register_profile("long", max_examples=5_000, deadline=None, print_blob=
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "bounded"))
 
 
+# The tier of a test is its folder (see the markers in pyproject.toml and the Makefile).
+TIERS = {"unit": "unit", "inprocess": "inprocess", "integration": "processes", "daemon": "daemon"}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        tier = TIERS.get(item.path.parent.name)
+        if tier is not None:
+            item.add_marker(tier)
+
+
 @pytest.fixture
 def namespace(request: pytest.FixtureRequest) -> str:
     """A Zenoh namespace no other test (or parallel run on this host) uses."""

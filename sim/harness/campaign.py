@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import dataclasses
 import json
 import logging
 import os
@@ -23,6 +24,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from sim.harness import identity
 from sim.harness.boxplots import plot_mission_times
 from sim.harness.executors import check_jobs, default_jobs, open_executor
 from sim.harness.plotting import plot_trajectories
@@ -335,6 +337,10 @@ def campaign_command(args: argparse.Namespace) -> int:
     )
     for spec in specs:
         check_backend(spec)
+    if args.check and args.backend != INPROCESS:
+        raise ConfigError("--check", "compares an --backend inprocess campaign with processes")
+    if args.check < 0:
+        raise ConfigError("--check", "must be 0 or more")
     jobs = check_jobs(args.jobs if args.jobs is not None else default_jobs(args.backend))
     out: Path = args.out or Path("runs") / f"{mission.mission.name}-campaign"
     out.mkdir(parents=True, exist_ok=True)
@@ -356,6 +362,9 @@ def campaign_command(args: argparse.Namespace) -> int:
         "machine": _machine(),
     }
     (out / "campaign.json").write_text(json.dumps(record, indent=2) + "\n")
+    mismatched = 0
+    if args.check and not stop.is_set():
+        mismatched = check_against_processes(specs, results, out, stop, args.check)
     rows = summarise(results)
     if rows:
         print()
@@ -366,7 +375,44 @@ def campaign_command(args: argparse.Namespace) -> int:
         print(f"         {path}")
     if stop.is_set():
         return 130
+    if mismatched:
+        return 1
     return 0 if all(r["outcome"] != "aborted" for r in results) else 1
+
+
+def check_against_processes(
+    specs: Sequence[RunSpec],
+    results: Sequence[dict[str, Any]],
+    out: Path,
+    stop: threading.Event,
+    count: int,
+) -> int:
+    """Run ``count`` of an in-process campaign's runs again as processes and compare.
+
+    Writes ``DIR/check.json`` and the process runs under ``DIR/check/``; returns how many
+    differ (each difference is logged).
+    """
+    rows = {r["run_id"]: r for r in results}
+    chosen = [specs[i] for i in identity.sample(count, len(specs)) if specs[i].run_id in rows]
+    checks: list[dict[str, Any]] = []
+    for spec in chosen:
+        if stop.is_set():
+            break
+        twin = dataclasses.replace(spec, backend=PROCESSES, record=False)
+        outcome = run_mission(twin, out / "check", stop)
+        row = rows[spec.run_id]
+        summary = json.loads((Path(row["dir"]) / "sim.json").read_text())
+        found = identity.differences(row, summary, outcome.result, outcome.summary)
+        checks.append({"run_id": spec.run_id, "identical": not found, "differences": found})
+        if found:
+            log.error("check %s: the processes differ: %s", spec.run_id, "; ".join(found))
+        else:
+            log.info("check %s: identical as processes", spec.run_id)
+    (out / "check.json").write_text(json.dumps(checks, indent=2) + "\n")
+    same = sum(bool(c["identical"]) for c in checks)
+    where = out / "check.json"
+    print(f"check:   {same} of {len(checks)} sampled runs identical as processes ({where})")
+    return len(checks) - same
 
 
 def _describe(specs: Sequence[RunSpec]) -> str:
@@ -439,6 +485,17 @@ def add_parsers(commands: Any) -> None:
         help=(
             "runs at once (default: the core count with --backend inprocess, one run at a "
             "time otherwise); in-process runs go to worker processes with one BLAS thread each"
+        ),
+    )
+    campaign.add_argument(
+        "--check",
+        type=int,
+        default=0,
+        metavar="N",
+        help=(
+            "with --backend inprocess: afterwards run N of the runs (spread over the plan) "
+            "again as processes and compare outcome, time, finder, collisions and "
+            "trajectories; exit 1 if any differ (DIR/check.json)"
         ),
     )
     campaign.add_argument(

@@ -248,16 +248,23 @@ def simulate(spec: RunSpec, mission: MissionFile, case: Case) -> RunOutcome:
     """One in-process run: a pure function of its inputs (bar the wall and CPU times), so
     it can run in a worker process or on a Dask cluster; ``store_run`` writes its files."""
     started = time.monotonic()
-    with threadpool_limits(limits=1):
-        run = run_inprocess(
-            mission, case, robots=spec.robots, seed=spec.seed, algorithm=spec.algorithm
-        )
-    wall = time.monotonic() - started
+    try:
+        with threadpool_limits(limits=1):
+            run = run_inprocess(
+                mission, case, robots=spec.robots, seed=spec.seed, algorithm=spec.algorithm
+            )
+    except Exception as error:  # one broken run must not end a study
+        log.exception("run %s failed in the engine", spec.run_id)
+        result = build_result(
+            spec, {}, [], wall=time.monotonic() - started, exit_codes={}, namespace="",
+            run_dir=None, phase="aborted", reason=f"the engine failed: {error}",
+        )  # fmt: skip
+        return RunOutcome(spec, result)
     result = build_result(
         spec,
         run.summary,
         run.reports,
-        wall=wall,
+        wall=time.monotonic() - started,
         exit_codes={},
         namespace="",
         run_dir=None,
@@ -269,7 +276,8 @@ def store_run(outcome: RunOutcome, out_dir: Path) -> RunOutcome:
     """Write an in-process run's summary and reports where the processes write theirs."""
     run_dir = out_dir / "runs" / outcome.spec.run_id
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / SUMMARY_FILES[INPROCESS]).write_text(json.dumps(outcome.summary) + "\n")
+    if outcome.summary:
+        (run_dir / SUMMARY_FILES[INPROCESS]).write_text(json.dumps(outcome.summary) + "\n")
     for robot, report in enumerate(outcome.reports):
         (run_dir / f"agent-{robot}.json").write_text(json.dumps(report, indent=2) + "\n")
     outcome.result["dir"] = str(run_dir)

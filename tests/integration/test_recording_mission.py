@@ -75,9 +75,12 @@ def test_a_lockstep_bs_p_mission_is_recorded_completely(tmp_path: Path) -> None:
         by_topic: dict[str, list[Any]] = defaultdict(list)
         log_times = []
         running_ns: list[int] = []  # log times of the first running and final states
+        tick0_ns: list[int] = []  # log times of every tick-0 clock (the start handshake)
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             assert schema is not None and channel.message_encoding == "json"
             document = json.loads(message.data)
+            if channel.topic.endswith("/clock") and document["tick"] == 0:
+                tick0_ns.append(message.log_time)
             validators[schema.id].validate(document)
             by_topic[channel.topic].append(document)
             log_times.append(message.log_time)
@@ -123,6 +126,11 @@ def test_a_lockstep_bs_p_mission_is_recorded_completely(tmp_path: Path) -> None:
     finals = [m for m in by_topic[f"{prefix}/mission"] if m["phase"] == "found"]
     assert finals and finals[0]["who"] == sim["who"]
     assert math.isclose(finals[0]["t"], sim["mission_time_s"], abs_tol=1e-6)
+
+    # While it waits for its agents the simulator repeats tick 0 every 50 ms, no faster
+    # (docs/protocol.md): answers must not make it re-send (a load makes fewer, not more).
+    waited_s = (max(tick0_ns) - min(tick0_ns)) / 1e9
+    assert len(tick0_ns) <= waited_s / 0.05 + 2, (len(tick0_ns), waited_s)
 
     record_log = (run_dir / "record.log").read_text()
     assert f"{total} messages on {len(expected)} channels, 0 malformed" in record_log
