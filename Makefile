@@ -1,13 +1,17 @@
 # Two commands on a fresh machine with Python 3.11 and make:
 #   make demo   # set up .venv, then a headless 4-robot mission over Zenoh
-#   make test   # set up .venv, then the whole test suite
+#   make test   # set up .venv, then the fast tiers (unit, in-process) and a process smoke set
+# `make test-processes` runs the rest of the process and daemon tiers; .ci/run runs both.
 
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint typecheck unit clean
+.PHONY: demo test test-processes bench lint typecheck unit clean
+
+FAST_TIERS := (unit or inprocess or smoke) and not bench and not hardware
+PROCESS_TIERS := (processes or daemon) and not smoke and not bench and not hardware
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -22,7 +26,10 @@ demo: $(STAMP)
 	$(BIN)/swarm-mission run examples/demo.toml --out runs/demo
 
 test: $(STAMP) lint typecheck
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "$(FAST_TIERS)"
+
+test-processes: $(STAMP)
+	$(BIN)/python -m pytest -q -m "$(PROCESS_TIERS)"
 
 unit: $(STAMP)
 	$(BIN)/python -m pytest -q tests/unit

@@ -405,6 +405,7 @@ class SimNode:
             tick_timeouts=self.tick_timeouts,
             cpu_s=cpu_seconds(),
             dropped=self.drops.counts,
+            running_monotonic=self.started_wall,
         )
 
     def _write_summary(self) -> None:

@@ -24,6 +24,7 @@ def sim_summary(
     tick_timeouts: int,
     cpu_s: float,
     dropped: Mapping[str, int],
+    running_monotonic: float | None = None,
 ) -> dict[str, Any]:
     """The summary as JSON values; trajectories every ``TRAJECTORY_PERIOD_S`` and the last
     point."""
@@ -40,6 +41,9 @@ def sim_summary(
         "ticks": ticks,
         "sim_wall_time_s": wall_s,
         "tick_timeouts": tick_timeouts,
+        # time.monotonic() when the mission started running (one clock for every process
+        # of a host): the harness takes its start-up time from it.
+        "running_monotonic": running_monotonic,
         "cpu_s": cpu_s,
         "dropped_messages": dict(dropped),
         "dropped_total": sum(dropped.values()),

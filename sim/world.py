@@ -17,9 +17,10 @@ import numpy as np
 
 from sim.microphones import MicrophoneArray
 from sim.source import SoundField
-from swarm_agent import epuck
+from swarm_agent import epuck, judge
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import Case, MissionFile
+from swarm_agent.navigation import wrap_angle
 
 Phase = Literal["running", "found", "timeout"]
 Sample = tuple[float, float, float]
@@ -29,7 +30,6 @@ RANDOM_MARGIN_M = 0.1
 RANDOM_MIN_SEPARATION_M = 0.12
 RANDOM_START_ATTEMPTS = 10_000
 _STRAIGHT_OMEGA = 1e-9
-_TIME_EPS = 1e-9
 
 
 @dataclass
@@ -44,11 +44,6 @@ class RobotBody:
     omega: float = 0.0
     start_x: float = 0.0
     start_y: float = 0.0
-
-
-def wrap_angle(angle: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def integrate_unicycle(
@@ -226,28 +221,19 @@ class World:
             self._judge()
         return self.phase
 
+    def _positions(self) -> list[tuple[int, float, float]]:
+        return [(body.robot, body.x, body.y) for body in self.robots]
+
     def _overlapping_pairs(self) -> set[tuple[int, int]]:
-        """Pairs of bodies that overlap now (plain Python: a few robots, every tick)."""
-        limit = epuck.BODY_DIAMETER_M**2
-        bodies = self.robots
-        pairs = set()
-        for i, a in enumerate(bodies):
-            ax, ay = a.x, a.y
-            for b in bodies[i + 1 :]:
-                dx, dy = ax - b.x, ay - b.y
-                if dx * dx + dy * dy < limit:
-                    pairs.add((a.robot, b.robot))
-        return pairs
+        return judge.overlapping_pairs(self._positions())
 
     def _judge(self) -> None:
-        radius = self.mission.mission.success_radius_m
-        sx, sy = self.source
-        for body in self.robots:
-            if math.hypot(body.x - sx, body.y - sy) <= radius:
-                self.phase = "found"
-                self.who = body.robot
-                return
-        if self.t >= self.mission.mission.time_limit_s - _TIME_EPS:
+        rules = self.mission.mission
+        who = judge.finder(self._positions(), self.source, rules.success_radius_m)
+        if who is not None:
+            self.phase = "found"
+            self.who = who
+        elif judge.timed_out(self.t, rules.time_limit_s):
             self.phase = "timeout"
 
     def pose(self, robot: int) -> tuple[float, float, float]:
@@ -274,8 +260,6 @@ class World:
 
     def ideal_time_s(self, nominal_speed: float) -> float:
         """Time the nearest robot needs to drive straight into the success radius."""
-        if nominal_speed <= 0.0:
-            raise ValueError("nominal_speed must be positive")
-        sx, sy = self.source
-        nearest = min(math.hypot(b.start_x - sx, b.start_y - sy) for b in self.robots)
-        return max(nearest - self.mission.mission.success_radius_m, 0.0) / nominal_speed
+        starts = [(body.start_x, body.start_y) for body in self.robots]
+        radius = self.mission.mission.success_radius_m
+        return judge.ideal_time_s(starts, self.source, radius, nominal_speed)

@@ -8,10 +8,9 @@ same and only the inputs differ.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
-from swarm_agent.epuck import BODY_DIAMETER_M
+from swarm_agent import judge
 from swarm_agent.protocol import MissionPhase
 
 TRACK_PERIOD_S = 0.1
@@ -57,13 +56,12 @@ class MissionJudge:
         if not track or t - track[-1][0] >= TRACK_PERIOD_S:
             track.append((t, x, y))
         self._count_collisions()
-        sx, sy = self.source
-        if math.hypot(x - sx, y - sy) <= self.success_radius_m:
+        if judge.finder([(robot, x, y)], self.source, self.success_radius_m) is not None:
             self._end("found", now, f"robot {robot} within {self.success_radius_m:g} m")
             self.who = robot
 
     def check_time(self, now: float) -> None:
-        if self.phase == "running" and self.mission_time(now) >= self.time_limit_s:
+        if self.phase == "running" and judge.timed_out(self.mission_time(now), self.time_limit_s):
             self._end("timeout", now, f"time limit {self.time_limit_s:g} s")
 
     def abort(self, now: float, reason: str) -> None:
@@ -76,20 +74,10 @@ class MissionJudge:
         self.ended_at = now if self.started_at is not None else None
 
     def _count_collisions(self) -> None:
-        points = sorted(self._latest.items())
-        overlapping = {
-            (a, b)
-            for i, (a, (ax, ay)) in enumerate(points)
-            for b, (bx, by) in points[i + 1 :]
-            if math.hypot(ax - bx, ay - by) < BODY_DIAMETER_M
-        }
+        overlapping = judge.overlapping_pairs((r, x, y) for r, (x, y) in self._latest.items())
         self.collisions += len(overlapping - self._overlapping)
         self._overlapping = overlapping
 
     def ideal_time_s(self, nominal_speed: float) -> float:
         """Time the nearest robot needs to drive straight into the success radius."""
-        if not self.starts:
-            return math.nan
-        sx, sy = self.source
-        nearest = min(math.hypot(x - sx, y - sy) for x, y in self.starts.values())
-        return max(nearest - self.success_radius_m, 0.0) / nominal_speed
+        return judge.ideal_time_s(self.starts, self.source, self.success_radius_m, nominal_speed)

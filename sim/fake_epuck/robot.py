@@ -28,9 +28,10 @@ from bridges.epuck.protocol import (
     decode_command,
     encode_sensors,
 )
-from sim.world import World, wrap_angle
+from sim.world import World
 from swarm_agent import epuck
 from swarm_agent.errors import ConfigError
+from swarm_agent.navigation import wrap_angle
 
 log = logging.getLogger("fake-epuck")
 

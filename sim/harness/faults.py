@@ -34,7 +34,7 @@ from swarm_agent.transport import open_session, payload_handler
 log = logging.getLogger("swarm_mission")
 
 
-def parse_run_faults(texts: Sequence[str], robots: int, backend: str = "sim") -> list[Fault]:
+def parse_run_faults(texts: Sequence[str], robots: int, backend: str = "processes") -> list[Fault]:
     """Parse and check faults against the team and backend: ``ValueError`` says which one
     is wrong and why."""
     faults: list[Fault] = []

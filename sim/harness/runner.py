@@ -75,6 +75,10 @@ class RunSpec:
     faults: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()  # extra endpoints every process connects to, e.g. a router
 
+    def __post_init__(self) -> None:
+        # Specs written before the in-process engine name the process backend "sim".
+        object.__setattr__(self, "backend", LEGACY_BACKENDS.get(self.backend, self.backend))
+
     @property
     def run_id(self) -> str:
         return f"{self.case}-{self.algorithm}-{self.noise}-r{self.run}"
@@ -96,7 +100,6 @@ class RunSpec:
         fields["extra_agent_args"] = tuple(fields.get("extra_agent_args", ()))
         fields["faults"] = tuple(fields.get("faults", ()))
         fields["connect"] = tuple(fields.get("connect", ()))
-        fields["backend"] = LEGACY_BACKENDS.get(fields.get("backend", ""), fields.get("backend"))
         return cls(**fields)
 
 
@@ -385,6 +388,9 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
         recording=recording if spec.record and recording.exists() else None,
         faults=applied,
     )
+    running = summary.get("running_monotonic")
+    # From spawning the first process to the mission running (monotonic: one clock per host).
+    result["startup_s"] = float(running) - started if isinstance(running, float) else None
     return RunOutcome(spec, result, summary, reports)
 
 

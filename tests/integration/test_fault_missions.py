@@ -29,7 +29,7 @@ def _run(
     clock: str | None = None,
     record: bool = False,
     config: Path = PAPER,
-    backend: str = "sim",
+    backend: str = "processes",
     lease_ms: int | None = None,
 ) -> RunOutcome:
     spec = RunSpec(

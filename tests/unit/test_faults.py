@@ -440,7 +440,7 @@ def test_a_bridge_cannot_be_restarted() -> None:
 @pytest.mark.parametrize(
     ("faults", "backend", "problem"),
     [
-        (["kill:bridge@3"], "sim", "needs --backend fake-epuck"),
+        (["kill:bridge@3"], "processes", "needs --backend fake-epuck"),
         (["drop:cmd=0.2"], "fake-epuck", "the e-puck bridge receives cmd"),
         (["kill:4@3"], "sim", "no robot 4 in a team of 4"),
     ],

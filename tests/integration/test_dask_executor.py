@@ -1,0 +1,159 @@
+"""``swarm-mission campaign --executor dask://`` on a real Dask cluster on loopback.
+
+A scheduler and two workers run as OS processes (the ``dask`` console script of this
+environment); the campaign submits its in-process runs to them and writes every run's
+files itself. The same campaign in a local pool (``--jobs 1``) must make the same runs,
+tick for tick.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from helpers import Processes, free_tcp_port, read_json, run_script, script
+
+from sim.harness import identity
+
+pytestmark = pytest.mark.slow
+
+DASK = Path(sys.executable).parent / "dask"
+ROBOTS = 4
+RUN_IDS = ["C1-bs-p-clean-r0", "C1-pso-clean-r0", "C4-bs-p-clean-r0", "C4-pso-clean-r0"]
+
+# examples/paper.toml, cut down: two cases, two algorithms, clean noise, one run each.
+MISSION = f"""
+[mission]
+name = "dask"
+robots = {ROBOTS}
+time_limit_s = 60.0
+success_radius_m = 0.2
+algorithm = "pso"
+seed = 1
+runs = 1
+
+[source]
+p0_pa = 0.00495
+noise = "clean"
+
+[sim]
+clock = "lockstep"
+rate_hz = 50.0
+
+[[cases]]
+name = "C1"
+start = [0.0, 0.0]
+source = [0.85, 0.85]
+
+[[cases]]
+name = "C4"
+start = [0.0, 0.0]
+source = [-0.85, 0.85]
+
+[campaign]
+algorithms = ["bs-p", "pso"]
+noise = ["clean"]
+cases = ["C1", "C4"]
+runs = 1
+"""
+
+
+@contextlib.contextmanager
+def dask_cluster(tmp_path: Path, workers: int = 2) -> Iterator[str]:
+    """A scheduler and ``workers`` single-threaded workers; yields the scheduler address.
+
+    Every process is started in a session of its own, so killing its process group
+    takes a worker's nanny and the worker process it spawned alike.
+    """
+    from distributed import Client  # noqa: PLC0415 (the dask extra)
+
+    port = free_tcp_port()
+    address = f"tcp://127.0.0.1:{port}"
+    with Processes(tmp_path / "logs") as procs:
+        try:
+            procs.spawn(
+                "dask-scheduler",
+                [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                 "--no-dashboard"],
+            )  # fmt: skip
+            for index in range(workers):
+                procs.spawn(
+                    f"dask-worker-{index}",
+                    [str(DASK), "worker", address, "--nworkers", "1", "--nthreads", "1",
+                     "--no-dashboard", "--host", "127.0.0.1",
+                     "--local-directory", str(tmp_path / f"dask-worker-{index}")],
+                )  # fmt: skip
+            with Client(address, timeout=30) as client:
+                try:
+                    client.wait_for_workers(workers, timeout=45)
+                except TimeoutError:
+                    pytest.fail(f"the Dask workers did not start:\n{procs.describe()}")
+            yield address
+        finally:
+            for child in procs.children:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(child.pid, signal.SIGKILL)
+
+
+def _rows(out: Path) -> list[dict[str, Any]]:
+    return list(read_json(out / "results.json"))
+
+
+def _summary(row: dict[str, Any]) -> dict[str, Any]:
+    return dict(json.loads((Path(row["dir"]) / "sim.json").read_text()))
+
+
+def test_a_campaign_on_a_dask_cluster_makes_the_same_runs_as_a_local_pool(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pytest.importorskip("distributed")
+    if not DASK.exists():
+        pytest.skip(f"no dask console script next to {sys.executable}")
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        monkeypatch.setenv(var, "1")  # every child: the workers and both campaigns
+    config = tmp_path / "mission.toml"
+    config.write_text(MISSION)
+    on_dask, local = tmp_path / "dask", tmp_path / "local"
+    campaign = [script("swarm-mission"), "campaign", str(config), "--backend", "inprocess"]
+
+    with dask_cluster(tmp_path) as address:
+        executor = "dask://" + address.removeprefix("tcp://")
+        done = run_script([*campaign, "--executor", executor, "--out", str(on_dask)],
+                          timeout=120.0)  # fmt: skip
+        assert done.returncode == 0, done.stdout + done.stderr
+        from distributed import Client  # noqa: PLC0415
+
+        with Client(address, timeout=30) as client:
+            # Both workers ran missions: the engine is imported there, not only here.
+            ran = client.run(lambda: "sim.engine" in sys.modules)
+    assert len(ran) == 2 and all(ran.values()), ran
+    assert "Traceback" not in done.stderr, done.stderr
+    assert "(4 of 4 runs)" in done.stdout
+
+    again = run_script([*campaign, "--jobs", "1", "--out", str(local)], timeout=120.0)
+    assert again.returncode == 0, again.stdout + again.stderr
+
+    rows, twins = _rows(on_dask), _rows(local)
+    assert [r["run_id"] for r in rows] == RUN_IDS
+    assert [r["run_id"] for r in twins] == RUN_IDS
+    for row, twin in zip(rows, twins, strict=True):
+        run_dir = Path(row["dir"])
+        assert run_dir == on_dask / "runs" / row["run_id"]  # written by the submitter
+        assert (run_dir / "sim.json").exists()
+        for robot in range(ROBOTS):
+            assert (run_dir / f"agent-{robot}.json").exists(), run_dir
+        assert (run_dir / "trajectories.png").stat().st_size > 0
+        assert row["plot"] == str(run_dir / "trajectories.png")
+        for name in identity.ROW_FIELDS:
+            assert row[name] == twin[name], (row["run_id"], name)
+        summary = _summary(row)
+        assert summary["trajectories"], row["run_id"]
+        assert identity.differences(row, summary, twin, _summary(twin)) == [], row["run_id"]
+        assert row["spec"] == twin["spec"]
