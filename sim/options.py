@@ -8,13 +8,21 @@ from __future__ import annotations
 
 import argparse
 
-from swarm_agent.config import NOISE_VARIANTS, Case, MissionFile, load_mission, replace
+from swarm_agent.config import (
+    NOISE_VARIANTS,
+    Case,
+    MissionFile,
+    load_mission,
+    load_resolved,
+    replace,
+)
 from swarm_agent.errors import ConfigError
 
 
 def add_world_arguments(parser: argparse.ArgumentParser) -> None:
     """The options that choose a world; ``swarm-sim`` and ``swarm-fake-epuck`` share them."""
     parser.add_argument("--config", metavar="FILE", help="mission file (TOML)")
+    add_resolved_argument(parser)
     parser.add_argument(
         "--case", metavar="NAME", help="case of the mission file to run (default: first)"
     )
@@ -25,8 +33,27 @@ def add_world_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_resolved_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--mission",
+        metavar="FILE",
+        help=(
+            "a run's resolved mission (JSON, written by swarm-mission into the run folder): "
+            "the mission, case, team and seed with every override applied; replaces --config, "
+            "--case, --robots, --seed, --noise (and --algorithm for an agent)"
+        ),
+    )
+
+
 def resolve_world(args: argparse.Namespace) -> tuple[MissionFile, Case, int, int]:
     """Apply the options of ``add_world_arguments``: returns (mission, case, robots, seed)."""
+    if args.mission:
+        flags = ("config", "case", "robots", "seed", "noise")
+        given = [f"--{n}" for n in flags if getattr(args, n) is not None]
+        if given:
+            raise ConfigError("--mission", f"takes no {', '.join(given)}: it has them all")
+        resolved = load_resolved(args.mission)
+        return resolved.mission, resolved.case, resolved.robots, resolved.seed
     mission = load_mission(args.config) if args.config else MissionFile()
     if args.case:
         case = mission.case(args.case)

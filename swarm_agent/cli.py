@@ -11,7 +11,7 @@ from threadpoolctl import threadpool_limits
 
 from swarm_agent import __version__
 from swarm_agent.algorithms import registry
-from swarm_agent.config import MissionFile, load_mission
+from swarm_agent.config import MissionFile, load_mission, load_resolved
 from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
 from swarm_agent.core import build_core
 from swarm_agent.errors import ConfigError, SwarmSearchError
@@ -34,6 +34,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--id", type=int, required=False, help="robot id (0, 1, ...)")
     parser.add_argument("--config", metavar="FILE", help="mission file (TOML)")
+    parser.add_argument(
+        "--mission",
+        metavar="FILE",
+        help=(
+            "a run's resolved mission (JSON, written by swarm-mission into the run folder); "
+            "replaces --config, --algorithm, --seed and --robots"
+        ),
+    )
     parser.add_argument("--algorithm", metavar="NAME", help="search algorithm (overrides the file)")
     parser.add_argument("--seed", type=int, default=None, help="seed of this robot's RNG")
     parser.add_argument("--robots", type=int, default=None, help="team size (overrides the file)")
@@ -57,6 +65,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _mission_of(args: argparse.Namespace) -> tuple[MissionFile, str, int, int | None]:
+    """(mission, algorithm, seed, robots) from ``--mission`` or the mission file and flags."""
+    if args.mission:
+        flags = ("config", "algorithm", "seed", "robots")
+        given = [f"--{n}" for n in flags if getattr(args, n) is not None]
+        if given:
+            raise ConfigError("--mission", f"takes no {', '.join(given)}: it has them all")
+        resolved = load_resolved(args.mission)
+        return resolved.mission, resolved.algorithm, resolved.seed, resolved.robots
+    mission = load_mission(args.config) if args.config else MissionFile()
+    algorithm_name = args.algorithm or mission.mission.algorithm
+    seed = mission.mission.seed if args.seed is None else args.seed
+    return mission, algorithm_name, seed, args.robots
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -74,16 +97,14 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("--seed", "must be 0 or more")
         if args.robots is not None and not 1 <= args.robots <= 64:
             raise ConfigError("--robots", "must be between 1 and 64")
-        mission = load_mission(args.config) if args.config else MissionFile()
-        algorithm_name = args.algorithm or mission.mission.algorithm
-        seed = mission.mission.seed if args.seed is None else args.seed
+        mission, algorithm_name, seed, robots = _mission_of(args)
         core = build_core(
             args.id,
             mission,
             algorithm_name,
             seed,
             simulated_clock=args.clock == "sim",
-            robots=args.robots,
+            robots=robots,
         )
         keys = Keys(args.namespace or DEFAULT_NAMESPACE)
         conf = zenoh_config(args)

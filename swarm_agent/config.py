@@ -464,3 +464,46 @@ S = TypeVar("S", bound=msgspec.Struct)
 def replace(struct: S, **changes: Any) -> S:
     """A copy of a (frozen) settings struct with some fields changed."""
     return msgspec.structs.replace(struct, **changes)
+
+
+# -- one run's resolved mission ---------------------------------------------------------------
+
+RESOLVED_VERSION = 1
+
+
+class ResolvedMission(_Section, frozen=True, kw_only=True):
+    """One run's mission with every override applied (noise, clock, case, team, seed,
+    algorithm): written once by ``swarm-mission`` into the run folder as JSON, read by
+    every process of the run (``--mission FILE``), so none of them re-parses the mission
+    file or re-applies the overrides, and all of them run the very same mission."""
+
+    version: int = RESOLVED_VERSION
+    mission: MissionFile
+    case: Case
+    robots: Annotated[int, msgspec.Meta(ge=1, le=64)]
+    seed: Annotated[int, msgspec.Meta(ge=0)]
+    algorithm: str
+
+
+def write_resolved(path: Path, resolved: ResolvedMission) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(msgspec.json.format(msgspec.json.encode(resolved)) + b"\n")
+    return path
+
+
+def load_resolved(path: str | Path) -> ResolvedMission:
+    """Read a resolved mission; every problem is a one-line ``ConfigError`` naming ``--mission``."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise ConfigError("--mission", f"cannot read {path}: {error.strerror}") from None
+    try:
+        resolved = msgspec.json.decode(data, type=ResolvedMission, strict=True)
+    except msgspec.ValidationError as error:
+        raise explain(error, source=str(path)) from None
+    except msgspec.DecodeError as error:
+        raise ConfigError("--mission", f"{path} is not a resolved mission: {error}") from None
+    if resolved.version != RESOLVED_VERSION:
+        raise ConfigError("--mission", f"{path}: version {resolved.version}, expected 1")
+    return resolved

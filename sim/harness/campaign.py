@@ -37,7 +37,7 @@ from sim.harness.runner import (
     RunOutcome,
     RunSpec,
     check_backend,
-    resolve_world,
+    resolve_run,
     run_mission,
     simulate,
     store_run,
@@ -215,8 +215,7 @@ def _execute_pooled(
         pending: dict[concurrent.futures.Future[RunOutcome], RunSpec] = {}
         for spec in todo:
             if backend == INPROCESS:
-                mission, case = resolve_world(spec)
-                future = pool.submit(simulate, spec, mission, case)
+                future = pool.submit(simulate, spec, resolve_run(spec))
             else:
                 future = pool.submit(run_mission, spec, out, stop)
             pending[future] = spec

@@ -22,7 +22,7 @@ from urllib.parse import urlsplit
 
 from threadpoolctl import threadpool_limits
 
-from swarm_agent.errors import ConfigError
+from swarm_agent.errors import ConfigError, SwarmSearchError
 
 DASK_CONNECT_TIMEOUT_S = 10.0
 
@@ -88,3 +88,9 @@ def _dask_executor(address: str) -> Iterator[Executor]:
         ) from None
     with client:
         yield client.get_executor()
+        if client.status != "running":
+            # The scheduler went away: the client cancelled every run it had not returned.
+            raise SwarmSearchError(
+                f"--executor: lost the Dask scheduler at {address}; start again with the "
+                "same --out to make the runs that are missing"
+            )

@@ -33,7 +33,7 @@ from sim.harness.faults import (
 )
 from sim.harness.ports import free_tcp_port, unique_namespace
 from sim.harness.processes import Child, console_script, send_signal, spawn, stop_all
-from swarm_agent.config import Case, MissionFile, load_mission, replace
+from swarm_agent.config import Case, ResolvedMission, load_mission, replace, write_resolved
 from swarm_agent.errors import ConfigError
 from swarm_agent.faults import BRIDGE_TARGET, SIM_TARGET, Fault, ProcessFault
 from swarm_agent.protocol import Keys
@@ -46,6 +46,7 @@ AGENT_EXIT_GRACE_S = 5.0
 JUDGE_ALONE_S = 3.0
 RECORDER_READY_S = 10.0
 RECORDING_FILE = "recording.mcap"
+RESOLVED_FILE = "mission.json"  # the run's resolved mission, read by its every process
 RECORDER_EXIT_S = 10.0
 PROCESSES, INPROCESS, FAKE_EPUCK = "processes", "inprocess", "fake-epuck"
 BACKENDS = (PROCESSES, INPROCESS, FAKE_EPUCK)
@@ -144,18 +145,11 @@ def _sim_commands(
     sim_cmd = [
         *console_script("swarm-sim"),
         *sim_fault_args(faults),
-        "--config", str(spec.config),
-        "--seed", str(spec.seed),
-        "--robots", str(spec.robots),
-        "--noise", spec.noise,
+        "--mission", str(run_dir / RESOLVED_FILE),
         "--summary", str(run_dir / SUMMARY_FILES[spec.backend]),
         "--listen", endpoint,
         *zenoh_common,
     ]  # fmt: skip
-    if spec.case_in_file:
-        sim_cmd += ["--case", spec.case]
-    if spec.clock:
-        sim_cmd += ["--clock", spec.clock]
     if spec.record:
         sim_cmd += ["--wait-for", "recorder"]  # see _start_recorder
     return [("swarm-sim", sim_cmd)]
@@ -211,8 +205,7 @@ def run_mission(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutco
     """Run one mission to its end and clean up every process, whatever happens."""
     check_backend(spec)
     if spec.backend == INPROCESS:
-        mission, case = resolve_world(spec)
-        return store_run(simulate(spec, mission, case), out_dir)
+        return store_run(simulate(spec, resolve_run(spec)), out_dir)
     return _run_processes(spec, out_dir, stop)
 
 
@@ -232,8 +225,8 @@ def check_backend(spec: RunSpec) -> None:
         raise ConfigError("--backend", "inprocess takes no agent arguments or endpoints")
 
 
-def resolve_world(spec: RunSpec) -> tuple[MissionFile, Case]:
-    """The mission and case of ``spec``, with its overrides, as the processes resolve them."""
+def resolve_run(spec: RunSpec) -> ResolvedMission:
+    """The mission of ``spec`` with its overrides applied, once for every process of it."""
     mission = load_mission(spec.config)
     mission = replace(mission, source=replace(mission.source, noise=spec.noise))
     if spec.clock:
@@ -244,17 +237,23 @@ def resolve_world(spec: RunSpec) -> tuple[MissionFile, Case]:
         case = Case(name=spec.case, start=(0.0, 0.0), source=mission.source.position)
     if mission.sim.clock != "lockstep" and spec.backend == INPROCESS:
         raise ConfigError("sim.clock", "--backend inprocess runs the lockstep clock only")
-    return mission, case
+    return ResolvedMission(
+        mission=mission, case=case, robots=spec.robots, seed=spec.seed, algorithm=spec.algorithm
+    )
 
 
-def simulate(spec: RunSpec, mission: MissionFile, case: Case) -> RunOutcome:
+def simulate(spec: RunSpec, resolved: ResolvedMission) -> RunOutcome:
     """One in-process run: a pure function of its inputs (bar the wall and CPU times), so
     it can run in a worker process or on a Dask cluster; ``store_run`` writes its files."""
     started = time.monotonic()
     try:
         with threadpool_limits(limits=1):
             run = run_inprocess(
-                mission, case, robots=spec.robots, seed=spec.seed, algorithm=spec.algorithm
+                resolved.mission,
+                resolved.case,
+                robots=resolved.robots,
+                seed=resolved.seed,
+                algorithm=resolved.algorithm,
             )
     except Exception as error:  # one broken run must not end a study
         log.exception("run %s failed in the engine", spec.run_id)
@@ -296,7 +295,9 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     zenoh_common = zenoh_args(spec, namespace)
-    lab = spec.backend == "fake-epuck"
+    lab = spec.backend == FAKE_EPUCK
+    if not lab:
+        write_resolved(run_dir / RESOLVED_FILE, resolve_run(spec))
     commands = _fake_lab_commands if lab else _sim_commands
     world = commands(spec, run_dir, endpoint, zenoh_common, faults)
     children: list[Child] = []
@@ -316,13 +317,16 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
             )
             children.append(recorder)
         for robot in range(spec.robots):
+            mission_args = (
+                ["--config", str(spec.config), "--algorithm", spec.algorithm,
+                 "--seed", str(spec.seed), "--robots", str(spec.robots)]
+                if lab
+                else ["--mission", str(run_dir / RESOLVED_FILE)]
+            )  # fmt: skip
             agent_cmd = [
                 *console_script("swarm-agent"),
                 "--id", str(robot),
-                "--config", str(spec.config),
-                "--algorithm", spec.algorithm,
-                "--seed", str(spec.seed),
-                "--robots", str(spec.robots),
+                *mission_args,
                 "--clock", "wall" if lab else "sim",
                 "--exit-on-end",
                 "--stats", str(run_dir / f"agent-{robot}.json"),
