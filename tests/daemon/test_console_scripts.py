@@ -149,6 +149,7 @@ def test_sigint_to_a_waiting_agent_exits_0_and_writes_stats(
     assert report["decisions"] == 0
 
 
+@pytest.mark.smoke
 def test_sigint_to_mission_run_stops_everything(tmp_path: Path, namespace: str) -> None:
     config = write_mission(
         tmp_path / "mission.toml",

@@ -20,7 +20,7 @@ PAPER = ROOT / "examples" / "paper.toml"
 # A short case per algorithm; random-walk and pso take long to find on C1, so they run
 # with a time limit that ends them first (a timeout must be identical too).
 CASES = [
-    ("bs-p", "C1", "noisy", 300.0),
+    pytest.param("bs-p", "C1", "noisy", 300.0, marks=pytest.mark.smoke),
     ("bayes-swarm", "C4", "clean", 300.0),
     ("pso", "C2", "noisy", 15.0),
     ("random-walk", "RW", "clean", 15.0),

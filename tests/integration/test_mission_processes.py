@@ -53,6 +53,7 @@ def _assert_clean_end(mission: Mission, codes: dict[str, int | None]) -> dict[st
     return summary
 
 
+@pytest.mark.smoke
 def test_mission_ends_by_itself_with_one_process_per_agent(
     tmp_path: Path, namespace: str, port: int
 ) -> None:

@@ -1,14 +1,17 @@
-"""``swarm-mission campaign`` and ``rerun`` as real processes: resume and repeat."""
+"""``swarm-mission campaign`` and ``rerun`` as a user runs them: resume and repeat.
+
+The campaign logic is the same whatever the backend, so these runs are in-process
+(``--backend inprocess --jobs 1``: one run at a time, so an interruption is exact).
+"""
 
 from __future__ import annotations
 
 import signal
 from pathlib import Path
 
-import pytest
 from helpers import Processes, read_json, run_script, script, wait_for, write_mission
 
-pytestmark = pytest.mark.slow
+INPROCESS = ["--backend", "inprocess", "--jobs", "1"]
 
 CAMPAIGN = """
 [campaign]
@@ -29,7 +32,7 @@ def test_an_interrupted_campaign_finishes_without_redoing_runs(tmp_path: Path) -
     config = write_mission(tmp_path / "m.toml", algorithm="bs-p", time_limit_s=60.0,
                            extra=CAMPAIGN)  # fmt: skip
     out = tmp_path / "out"
-    command = [script("swarm-mission"), "campaign", str(config), "--out", str(out)]
+    command = [script("swarm-mission"), "campaign", str(config), "--out", str(out), *INPROCESS]
     with Processes(tmp_path / "logs") as procs:
         first = procs.spawn("campaign-1", command)
         assert wait_for(lambda: len(_results(out)) >= 1, 120.0), first.describe()
@@ -59,10 +62,8 @@ def test_rerun_reproduces_a_lockstep_run(tmp_path: Path) -> None:
     config = write_mission(tmp_path / "m.toml", algorithm="bs-p", time_limit_s=60.0,
                            extra=CAMPAIGN)  # fmt: skip
     out = tmp_path / "out"
-    done = run_script(
-        [script("swarm-mission"), "campaign", str(config), "--out", str(out), "--runs", "1"],
-        timeout=120.0,
-    )
+    campaign = [script("swarm-mission"), "campaign", str(config), "--out", str(out)]
+    done = run_script([*campaign, "--runs", "1", *INPROCESS], timeout=120.0)
     assert done.returncode == 0, done.stdout + done.stderr
     (original,) = _results(out)
     assert original["outcome"] == "found"
