@@ -277,6 +277,7 @@ def simulate(spec: RunSpec, resolved: ResolvedMission) -> RunOutcome:
 def store_run(outcome: RunOutcome, out_dir: Path) -> RunOutcome:
     """Write an in-process run's summary and reports where the processes write theirs."""
     run_dir = out_dir / "runs" / outcome.spec.run_id
+    clear_run_files(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     if outcome.summary:
         (run_dir / SUMMARY_FILES[INPROCESS]).write_text(json.dumps(outcome.summary) + "\n")
@@ -284,6 +285,16 @@ def store_run(outcome: RunOutcome, out_dir: Path) -> RunOutcome:
         (run_dir / f"agent-{robot}.json").write_text(json.dumps(report, indent=2) + "\n")
     outcome.result["dir"] = str(run_dir)
     return outcome
+
+
+def clear_run_files(run_dir: Path) -> None:
+    """Remove what an earlier run left in ``run_dir``: a summary that outlives its run
+    would be read as this run's if this run's judge wrote none."""
+    if not run_dir.is_dir():
+        return
+    for pattern in ("*.json", "*.log", "*.mcap", "*.png", "fake-trace.csv"):
+        for path in run_dir.glob(pattern):
+            path.unlink(missing_ok=True)
 
 
 def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOutcome:
@@ -296,6 +307,7 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     endpoint = f"tcp/127.0.0.1:{port}"
     zenoh_common = zenoh_args(spec, namespace)
     lab = spec.backend == FAKE_EPUCK
+    clear_run_files(run_dir)
     if not lab:
         write_resolved(run_dir / RESOLVED_FILE, resolve_run(spec))
     commands = _fake_lab_commands if lab else _sim_commands

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
@@ -132,3 +133,28 @@ def test_sixteen_robots(tmp_path: Path, namespace: str) -> None:
         stats = read_json(Path(result["dir"]) / f"agent-{robot}.json")
         assert stats["robot"] == robot
         assert stats["decisions"] >= 1
+
+
+def test_a_stale_summary_is_never_read_as_this_runs_outcome(tmp_path: Path) -> None:
+    """An --out reused (as make demo does) keeps an old sim.json; a simulator that fails at
+    once must give an aborted run with its error, never the old outcome."""
+    config = write_mission(
+        tmp_path / "mission.toml",
+        robots=16,
+        cases=(("A", "random", (0.1, 0.1)),),
+        extra="[arena]\nx_min = -0.2\nx_max = 0.2\ny_min = -0.2\ny_max = 0.2\n",
+    )
+    out = tmp_path / "out"
+    run_dir = out / "runs" / "A-random-walk-clean-r0"
+    run_dir.mkdir(parents=True)
+    stale = {"phase": "found", "who": 0, "mission_time_s": 10.2, "ideal_time_s": 7.5}
+    (run_dir / "sim.json").write_text(json.dumps(stale))
+    with Processes(tmp_path / "logs") as procs:
+        harness = procs.spawn("swarm-mission", _harness(config, out, "--no-record"))
+        code = harness.wait(timeout=120.0)
+    assert code == 1, harness.describe(40)
+    [result] = read_json(out / "results.json")
+    assert result["outcome"] == "aborted"
+    assert not result["success"]
+    assert "swarm-sim crashed" in result["reason"]
+    assert "cannot place 16 robots" in (run_dir / "sim.log").read_text()
