@@ -26,7 +26,7 @@ from typing import Any
 
 from sim.harness import identity
 from sim.harness.boxplots import plot_mission_times
-from sim.harness.executors import check_jobs, default_jobs, open_executor
+from sim.harness.executors import check_jobs, dask_address, default_jobs, open_executor
 from sim.harness.plotting import plot_trajectories
 from sim.harness.report import format_csv, format_markdown, format_table, summarise
 from sim.harness.runner import (
@@ -36,6 +36,7 @@ from sim.harness.runner import (
     PROCESSES,
     RunOutcome,
     RunSpec,
+    build_result,
     check_backend,
     resolve_run,
     run_mission,
@@ -45,7 +46,7 @@ from sim.harness.runner import (
 from swarm_agent.algorithms import registry
 from swarm_agent.config import Case, MissionFile, load_mission
 from swarm_agent.console import LEVELS, stop_on_signals
-from swarm_agent.errors import ConfigError
+from swarm_agent.errors import ConfigError, SwarmSearchError
 
 log = logging.getLogger("swarm_mission")
 
@@ -229,14 +230,34 @@ def _execute_pooled(
             for future in done:
                 spec = pending.pop(future)
                 if future.cancelled():
-                    continue
-                outcome = future.result()
+                    if stop.is_set():
+                        continue
+                    raise SwarmSearchError(
+                        f"--executor: the executor cancelled run {spec.run_id}; start again "
+                        "with the same --out to make the runs that are missing"
+                    )
+                outcome = _outcome_of(future, spec)
                 if backend == INPROCESS:
                     outcome = store_run(outcome, out)
                 elif stop.is_set():
                     continue  # cut short: it runs again next time
                 record(outcome)
             pending = {f: s for f, s in pending.items() if not f.cancelled()}
+
+
+def _outcome_of(future: concurrent.futures.Future[RunOutcome], spec: RunSpec) -> RunOutcome:
+    """The run's outcome; a run the executor failed (a worker lost, swarm-search missing on
+    it) is an aborted row saying why, and the campaign goes on."""
+    try:
+        return future.result()
+    except Exception as error:
+        reason = f"the executor failed: {type(error).__name__}: {error}"
+        log.error("run %s: %s", spec.run_id, reason)
+        result = build_result(
+            spec, {}, [], wall=0.0, exit_codes={}, namespace="", run_dir=None,
+            phase="aborted", reason=reason,
+        )  # fmt: skip
+        return RunOutcome(spec, result)
 
 
 class _Progress:
@@ -340,6 +361,10 @@ def campaign_command(args: argparse.Namespace) -> int:
         raise ConfigError("--check", "compares an --backend inprocess campaign with processes")
     if args.check < 0:
         raise ConfigError("--check", "must be 0 or more")
+    if args.executor is not None:
+        dask_address(args.executor)  # a bad address fails before anything is written
+        if args.backend != INPROCESS:
+            raise ConfigError("--executor", "needs --backend inprocess")
     jobs = check_jobs(args.jobs if args.jobs is not None else default_jobs(args.backend))
     out: Path = args.out or Path("runs") / f"{mission.mission.name}-campaign"
     out.mkdir(parents=True, exist_ok=True)

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from helpers import Processes, free_tcp_port, read_json, run_script, script
+from helpers import Proc, Processes, free_tcp_port, read_json, run_script, script, wait_for
 
 from sim.harness import identity
 
@@ -66,8 +66,9 @@ runs = 1
 
 
 @contextlib.contextmanager
-def dask_cluster(tmp_path: Path, workers: int = 2) -> Iterator[str]:
-    """A scheduler and ``workers`` single-threaded workers; yields the scheduler address.
+def dask_cluster(tmp_path: Path, workers: int = 2) -> Iterator[tuple[str, Proc]]:
+    """A scheduler and ``workers`` single-threaded workers; yields the scheduler's address
+    and process.
 
     Every process is started in a session of its own, so killing its process group
     takes a worker's nanny and the worker process it spawned alike.
@@ -78,7 +79,7 @@ def dask_cluster(tmp_path: Path, workers: int = 2) -> Iterator[str]:
     address = f"tcp://127.0.0.1:{port}"
     with Processes(tmp_path / "logs") as procs:
         try:
-            procs.spawn(
+            scheduler = procs.spawn(
                 "dask-scheduler",
                 [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                  "--no-dashboard"],
@@ -95,15 +96,30 @@ def dask_cluster(tmp_path: Path, workers: int = 2) -> Iterator[str]:
                     client.wait_for_workers(workers, timeout=45)
                 except TimeoutError:
                     pytest.fail(f"the Dask workers did not start:\n{procs.describe()}")
-            yield address
+            yield address, scheduler
         finally:
             for child in procs.children:
                 with contextlib.suppress(ProcessLookupError, PermissionError):
                     os.killpg(child.pid, signal.SIGKILL)
 
 
+def _one_blas_thread_and_local_scratch(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """For every child (scheduler, workers, campaigns): one BLAS thread, and Dask's scratch
+    files (the scheduler's too) under ``tmp_path`` rather than /tmp/dask-scratch-space."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        monkeypatch.setenv(var, "1")
+    monkeypatch.setenv("DASK_TEMPORARY_DIRECTORY", str(tmp_path / "dask-scratch"))
+
+
+def _dask_url(address: str) -> str:
+    return "dask://" + address.removeprefix("tcp://")
+
+
 def _rows(out: Path) -> list[dict[str, Any]]:
-    return list(read_json(out / "results.json"))
+    try:
+        return list(read_json(out / "results.json"))
+    except (OSError, ValueError):
+        return []
 
 
 def _summary(row: dict[str, Any]) -> dict[str, Any]:
@@ -116,16 +132,14 @@ def test_a_campaign_on_a_dask_cluster_makes_the_same_runs_as_a_local_pool(
     pytest.importorskip("distributed")
     if not DASK.exists():
         pytest.skip(f"no dask console script next to {sys.executable}")
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        monkeypatch.setenv(var, "1")  # every child: the workers and both campaigns
+    _one_blas_thread_and_local_scratch(monkeypatch, tmp_path)
     config = tmp_path / "mission.toml"
     config.write_text(MISSION)
     on_dask, local = tmp_path / "dask", tmp_path / "local"
     campaign = [script("swarm-mission"), "campaign", str(config), "--backend", "inprocess"]
 
-    with dask_cluster(tmp_path) as address:
-        executor = "dask://" + address.removeprefix("tcp://")
-        done = run_script([*campaign, "--executor", executor, "--out", str(on_dask)],
+    with dask_cluster(tmp_path) as (address, _):
+        done = run_script([*campaign, "--executor", _dask_url(address), "--out", str(on_dask)],
                           timeout=120.0)  # fmt: skip
         assert done.returncode == 0, done.stdout + done.stderr
         from distributed import Client  # noqa: PLC0415
@@ -157,3 +171,34 @@ def test_a_campaign_on_a_dask_cluster_makes_the_same_runs_as_a_local_pool(
         assert summary["trajectories"], row["run_id"]
         assert identity.differences(row, summary, twin, _summary(twin)) == [], row["run_id"]
         assert row["spec"] == twin["spec"]
+
+
+def test_losing_the_scheduler_ends_the_campaign_with_one_line_and_keeps_the_runs_made(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pytest.importorskip("distributed")
+    if not DASK.exists():
+        pytest.skip(f"no dask console script next to {sys.executable}")
+    _one_blas_thread_and_local_scratch(monkeypatch, tmp_path)
+    config = tmp_path / "mission.toml"
+    config.write_text(MISSION)
+    out = tmp_path / "out"
+    planned = 3 * len(RUN_IDS)
+    with Processes(tmp_path / "campaign") as procs, dask_cluster(tmp_path) as (address, scheduler):
+        campaign = procs.spawn(
+            "campaign",
+            [script("swarm-mission"), "campaign", str(config), "--backend", "inprocess",
+             "--runs", "3", "--executor", _dask_url(address), "--out", str(out)],
+        )  # fmt: skip
+        assert wait_for(lambda: _rows(out), 90.0), campaign.describe()
+        os.killpg(scheduler.pid, signal.SIGKILL)
+        assert campaign.wait(timeout=60.0) == 2, campaign.describe()
+    lines = campaign.log().splitlines()
+    errors = [line for line in lines if line.startswith("swarm-mission: error:")]
+    assert errors == [
+        f"swarm-mission: error: --executor: lost the Dask scheduler at {address}; start again "
+        "with the same --out to make the runs that are missing"
+    ], campaign.describe()
+    rows = _rows(out)
+    assert 1 <= len(rows) < planned  # what was made is kept, for the next session
+    assert all(r["outcome"] == "found" for r in rows)
