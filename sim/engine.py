@@ -20,6 +20,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from sim.summary import sim_summary
 from sim.world import World
 from swarm_agent.config import Case, MissionFile
@@ -27,6 +29,7 @@ from swarm_agent.core import AgentCore, build_core
 from swarm_agent.lockstep import AgentDriver, LockstepScheduler, TickStep
 from swarm_agent.protocol import Clock, MicPacket, MissionPhase, MissionState, Pose
 from swarm_agent.report import agent_report, cpu_seconds
+from swarm_agent.summary import MissionSummary
 
 log = logging.getLogger("sim.engine")
 
@@ -38,7 +41,7 @@ class EngineRun:
     """What one in-process run gives: the simulator's summary and every agent's report,
     in the same form as the processes write them (``sim.json``, ``agent-N.json``)."""
 
-    summary: dict[str, Any]
+    summary: MissionSummary
     reports: list[dict[str, Any]] = field(default_factory=list)
 
 
@@ -106,15 +109,11 @@ class InProcessMission:
         """One agent handles one tick: what ``AgentNode`` does when it is all there."""
         driver = self.drivers[robot]
         core = driver.core
-        pose, mic = sensors[robot]
-        driver.on_sensor(pose)
-        if mic is not None:
-            driver.on_sensor(mic)
         if not driver.begin(clock):
             raise RuntimeError(f"robot {robot} was handed tick {clock.tick} twice")
         if clock.phase is not None and clock.phase != core.phase:
             core.on_mission(MissionState(phase=clock.phase, t=clock.t))
-        step = driver.step(clock)
+        step = driver.step(clock, sensors[robot])
         if step.request is not None:
             self._decide(core, step)
         out = step.out
@@ -187,9 +186,14 @@ def run_inprocess(
     """Run one lockstep mission in this process; the summary and reports as the processes
     write them."""
     began_cpu = cpu_seconds()
+    # Built first, so that every BLAS library the algorithms use is loaded when the limit
+    # is set: threadpoolctl limits only loaded libraries, and a planner on two BLAS threads
+    # rounds differently from the agents' one (a first run in a fresh process differed
+    # from the processes in the last bits of its trajectories).
     engine = InProcessMission(mission, case, robots=robots, seed=seed, algorithm=algorithm)
     started = time.monotonic()
-    phase = engine.run()
+    with threadpool_limits(limits=1):
+        phase = engine.run()
     wall = time.monotonic() - started
     cpu = cpu_seconds() - began_cpu
     summary = sim_summary(

@@ -15,7 +15,6 @@ cannot stall the world.
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
@@ -42,6 +41,7 @@ from swarm_agent.protocol import (
     encode,
 )
 from swarm_agent.report import cpu_seconds
+from swarm_agent.summary import MissionSummary, write_summary
 from swarm_agent.transport import (
     LeaveCheck,
     fast_publisher,
@@ -388,7 +388,7 @@ class SimNode:
         self._write_summary()
         return 0
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> MissionSummary:
         wall = (
             (self.finished_wall or time.monotonic()) - self.started_wall
             if self.started_wall is not None
@@ -409,7 +409,5 @@ class SimNode:
         )
 
     def _write_summary(self) -> None:
-        if self.summary_path is None:
-            return
-        self.summary_path.parent.mkdir(parents=True, exist_ok=True)
-        self.summary_path.write_text(json.dumps(self.summary()) + "\n")
+        if self.summary_path is not None:
+            write_summary(self.summary_path, self.summary())

@@ -20,9 +20,10 @@ from swarm_agent.algorithms import registry
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import AgentSettings, Arena, MissionFile
+from swarm_agent.exchange import Gap, PeerExchange
 from swarm_agent.geofence import Geofence
-from swarm_agent.history import ObsArchive, PlanHistory, SeqWindow, runs_missing
-from swarm_agent.navigation import Navigator, Neighbour
+from swarm_agent.history import ObsArchive, PlanHistory
+from swarm_agent.navigation import Navigator
 from swarm_agent.protocol import (
     FINAL_PHASES,
     AgentActivity,
@@ -35,10 +36,6 @@ from swarm_agent.protocol import (
 )
 from swarm_agent.signal import SignalPipeline
 
-PEER_PLAN_TIMEOUT_S = 1.0
-# A peer whose plan is this old is treated as gone by the algorithm (its waypoint no
-# longer repels): a hung agent's lease may take longer to expire than that.
-PEER_FORGET_S = 1.0
 HOLD_AFTER_NULL_MOVE_S = 1.0
 MAX_WAIT_S = 10.0
 
@@ -66,22 +63,6 @@ class DecisionRequest:
     peer_plans: list[tuple[int, tuple[float, float] | None]]
     forgotten: list[int]
     export_belief: bool = False
-
-
-@dataclass(frozen=True)
-class Gap:
-    """Messages of one sender that should have arrived: seqs [first, stop) on ``leaf``."""
-
-    robot: int
-    leaf: str  # "obs" or "plan"
-    first: int
-    stop: int
-
-
-@dataclass
-class _Peer:
-    plan: Plan
-    received_at: float
 
 
 @dataclass
@@ -179,26 +160,16 @@ class AgentCore:
         self._belief_seq = 0
         self._last_belief = -math.inf
         self._activity: AgentActivity = "waiting"
-        self._peers: dict[int, _Peer] = {}
-        self._windows: dict[int, SeqWindow] = {}
-        self._plan_seen: dict[int, int] = {}
-        self.archive = ObsArchive()
+        self.peers = PeerExchange(
+            robot_id, self.stats, barriers=barriers, uses_peer_data=algorithm.uses_peer_data
+        )
         self.plan_history = PlanHistory()
-        self._gaps: list[Gap] = []
-        self._stale: set[int] = set()
         # Whether the mission's supervisor (simulator or lab supervisor) is there; the
         # runtime says when it is not. With ``mission_timeout_s`` (the lab), a mission
         # state must also have been heard that recently for the robot to move.
         self.supervisor_present = True
         self.mission_timeout_s: float | None = None
         self._mission_heard_at = -math.inf
-        self._inbox_samples: list[tuple[int, Samples]] = []
-        self._inbox_plans: list[tuple[int, tuple[float, float] | None]] = []
-        self._inbox_forget: list[int] = []
-        self.barriers = barriers
-        self._held_obs: dict[int, dict[int, ObsBatch]] = {}
-        self._held_plans: dict[int, dict[int, Plan]] = {}
-        self._gone: set[int] = set()
 
     # -- events ----------------------------------------------------------------------
 
@@ -252,96 +223,50 @@ class AgentCore:
             column.append(value)
         self.stats.samples += 1
 
+    @property
+    def archive(self) -> ObsArchive:
+        """Every batch held, own and peers': what this agent answers history queries with."""
+        return self.peers.archive
+
+    @property
+    def barriers(self) -> bool:
+        return self.peers.barriers
+
     def on_peer_obs(self, batch: ObsBatch) -> None:
-        """A peer's batch: used at once, or held for the next barrier (see ``release``)."""
+        """A batch from the swarm: a peer's, or one of this robot's own from before a restart."""
         if not batch.t:
             return
         if batch.robot == self.robot_id:
             self._restore_own(batch)
-            return
-        if self.barriers:
-            self._held_obs.setdefault(batch.robot, {})[batch.seq] = batch
         else:
-            self._accept_obs(batch)
+            self.peers.on_obs(batch)
 
     def on_peer_plan(self, plan: Plan, now: float) -> None:
-        if plan.robot == self.robot_id:
-            return
-        if self.barriers:
-            self._held_plans.setdefault(plan.robot, {})[plan.seq] = plan
-        else:
-            self._accept_plan(plan, now)
+        if plan.robot != self.robot_id:
+            self.peers.on_plan(plan, now)
+
+    def on_peer_joined(self, robot: int) -> None:
+        """A peer is (back) in the mission: count it in barriers again."""
+        self.peers.on_peer_joined(robot)
+
+    def on_peer_left(self, robot: int, now: float | None = None) -> None:
+        if robot != self.robot_id:
+            self.peers.on_peer_left(robot, now)
 
     def missing_for(self, sent: Sequence[tuple[int, int, int]]) -> int:
-        """How many peer messages named by a barrier have not arrived yet.
-
-        Called on every arrival while a tick waits, so it counts without building the
-        ranges ``missing_ranges`` gives (same rules).
-        """
-        missing = 0
-        for robot, obs_sent, plans_sent in sent:
-            if robot == self.robot_id or robot in self._gone:
-                continue
-            window = self._windows.get(robot)
-            if obs_sent > (window.contiguous if window is not None else 0):
-                held = self._held_obs.get(robot, {})
-                missing += (window or SeqWindow()).count_missing(obs_sent, held)
-            if plans_sent > self._plan_seen.get(
-                robot, 0
-            ) and plans_sent not in self._held_plans.get(robot, {}):
-                missing += 1
-        return missing
+        return self.peers.missing_for(sent)
 
     def missing_ranges(self, sent: Sequence[tuple[int, int, int]]) -> list[Gap]:
-        """The peer messages a barrier names that are neither applied nor held.
-
-        Of plans only the newest named one counts: it supersedes the ones before it, and
-        one sender's messages arrive in order, so when it is here the others came too.
-        """
-        gaps: list[Gap] = []
-        for robot, obs_sent, plans_sent in sent:
-            if robot == self.robot_id or robot in self._gone:
-                continue
-            held_obs = self._held_obs.get(robot, {})
-            window = self._windows.get(robot)
-            ranges = window.missing(obs_sent) if window is not None else [(0, obs_sent)]
-            for first, stop in ranges:
-                gaps.extend(Gap(robot, "obs", a, b) for a, b in runs_missing(held_obs, first, stop))
-            if plans_sent > self._plan_seen.get(
-                robot, 0
-            ) and plans_sent not in self._held_plans.get(robot, {}):
-                gaps.append(Gap(robot, "plan", plans_sent, plans_sent + 1))
-        return gaps
+        return self.peers.missing_ranges(sent)
 
     def take_gaps(self) -> list[Gap]:
-        """Gaps seen in peers' obs sequence numbers since the last call (to fetch)."""
-        gaps, self._gaps = self._gaps, []
-        return gaps
+        return self.peers.take_gaps()
 
     def release(self, sent: Sequence[tuple[int, int, int]], now: float) -> None:
-        """Apply exactly the peer messages a barrier names, by robot then sequence number.
-
-        With a simulated clock, peers' messages race the simulator's ticks on other
-        links. The simulator tells, with each tick, how many obs batches and plans every
-        agent had sent when it answered an earlier tick; applying exactly those makes a
-        lockstep run independent of delivery timing, hence repeatable from its seed.
-        """
-        for robot, obs_sent, plans_sent in sorted(sent):
-            held_obs = self._held_obs.get(robot)
-            if held_obs:
-                for seq in sorted(s for s in held_obs if s < obs_sent):
-                    self._accept_obs(held_obs.pop(seq))
-            held_plans = self._held_plans.get(robot)
-            if held_plans:
-                for seq in sorted(s for s in held_plans if s <= plans_sent):
-                    self._accept_plan(held_plans.pop(seq), now)
+        self.peers.release(sent, now)
 
     def release_all(self, now: float) -> None:
-        """Apply everything held (a simulator running in real time sends no barriers)."""
-        robots = set(self._held_obs) | set(self._held_plans)
-        if robots:
-            big = 1 << 62
-            self.release([(robot, big, big) for robot in robots], now)
+        self.peers.release_all(now)
 
     @property
     def obs_sent(self) -> int:
@@ -350,21 +275,6 @@ class AgentCore:
     @property
     def plans_sent(self) -> int:
         return self._plan_seq
-
-    def _accept_obs(self, batch: ObsBatch) -> None:
-        window = self._windows.setdefault(batch.robot, SeqWindow())
-        highest = window.highest
-        if not window.add(batch.seq):
-            return
-        if batch.seq > highest + 1:
-            self.stats.obs_gaps += 1
-            self._gaps.append(Gap(batch.robot, "obs", highest + 1, batch.seq))
-        elif batch.seq < highest:
-            self.stats.gaps_filled += 1
-        self.archive.add(batch)
-        if self.algorithm.uses_peer_data:
-            self._inbox_samples.append((batch.robot, Samples.from_obs(batch)))
-            self.stats.peer_samples += len(batch.t)
 
     def _restore_own(self, batch: ObsBatch) -> None:
         """One of this robot's own batches from before a restart, from the swarm's history.
@@ -378,65 +288,6 @@ class AgentCore:
         self._obs_seq = max(self._obs_seq, batch.seq + 1)
         self.stats.restored_samples += len(batch.t)
 
-    def _accept_plan(self, plan: Plan, now: float) -> None:
-        previous = self._peers.get(plan.robot)
-        if plan.seq <= self._plan_seen.get(plan.robot, 0):
-            return
-        self._plan_seen[plan.robot] = plan.seq
-        self._peers[plan.robot] = _Peer(plan, now)
-        if plan.robot in self._stale:
-            self._stale.discard(plan.robot)
-            previous = None  # the algorithm forgot it: tell its plan again
-        if previous is None or previous.plan.waypoint != plan.waypoint:
-            self._inbox_plans.append((plan.robot, plan.waypoint))
-        self._ask_for_tail(plan)
-
-    def _ask_for_tail(self, plan: Plan) -> None:
-        """The plan says how many batches its sender published: fetch those not here.
-
-        A lost batch is otherwise noticed only when a later one arrives, and the last
-        batch before a mission ends has no later one.
-        """
-        window = self._windows.setdefault(plan.robot, SeqWindow())
-        if plan.obs_sent <= window.contiguous:
-            return
-        held = self._held_obs.get(plan.robot, {})
-        for first, stop in window.missing(plan.obs_sent):
-            for a, b in runs_missing(held, first, stop):
-                self._gaps.append(Gap(plan.robot, "obs", a, b))
-                self.stats.tail_gaps += 1
-
-    def on_peer_joined(self, robot: int) -> None:
-        """A peer is (back) in the mission: count it in barriers again."""
-        self._gone.discard(robot)
-
-    def on_peer_left(self, robot: int, now: float | None = None) -> None:
-        if robot == self.robot_id:
-            return
-        if robot in self._peers and now is not None:
-            self.stats.peers_forgotten.append((robot, now, "left"))
-        self._peers.pop(robot, None)
-        # A restarted agent numbers its plans from 1 again; its obs carry on (restored).
-        self._plan_seen.pop(robot, None)
-        self._held_plans.pop(robot, None)
-        self._stale.discard(robot)
-        self._gone.add(robot)
-        self._forget(robot)
-
-    def _forget(self, robot: int) -> None:
-        """Have the algorithm forget ``robot``: plans told before are void, later ones count
-        (``run_decision`` applies forgetting first)."""
-        self._inbox_plans = [(r, waypoint) for r, waypoint in self._inbox_plans if r != robot]
-        self._inbox_forget.append(robot)
-
-    def _forget_stale_peers(self, now: float) -> None:
-        for robot, peer in self._peers.items():
-            if robot not in self._stale and now - peer.received_at > PEER_FORGET_S:
-                self._stale.add(robot)
-                self._forget(robot)
-                self.stats.stale_peers_forgotten += 1
-                self.stats.peers_forgotten.append((robot, now, "silent"))
-
     # -- control ---------------------------------------------------------------------
 
     def _supervised(self, now: float) -> bool:
@@ -448,18 +299,11 @@ class AgentCore:
     def _pose_fresh(self, now: float) -> bool:
         return self.pose is not None and now - self.pose_received_at <= self.settings.pose_timeout_s
 
-    def neighbours(self, now: float) -> list[Neighbour]:
-        return [
-            Neighbour(p.plan.robot, p.plan.x, p.plan.y, p.plan.activity == "driving")
-            for p in self._peers.values()
-            if now - p.received_at <= PEER_PLAN_TIMEOUT_S
-        ]
-
     def step(self, now: float, dt: float) -> StepOutput:
         """One control period: the wheel command and what to publish now."""
         v, omega, wants_decision = 0.0, 0.0, False
         if self.running:
-            self._forget_stale_peers(now)
+            self.peers.forget_stale(now)
         if not self.running:
             activity: AgentActivity = "stopped" if self.finished else "waiting"
         elif not self._supervised(now):
@@ -479,8 +323,9 @@ class AgentCore:
                 self.stats.waypoint_timeouts += 1
                 arrived = True
             if not arrived:
+                near = self.peers.neighbours(now)
                 nav = self.navigator.command(
-                    self.pose.x, self.pose.y, self.pose.yaw, self.waypoint, dt, self.neighbours(now)
+                    self.pose.x, self.pose.y, self.pose.yaw, self.waypoint, dt, near
                 )
                 v, omega, arrived = nav.v, nav.omega, nav.arrived
                 activity = "yielding" if nav.yielding else "driving"
@@ -546,17 +391,17 @@ class AgentCore:
         if self.deciding or self.pose is None or not self.running:
             return None
         own = Samples.concatenate(self._unsent_own) if self._unsent_own else None
+        samples, plans, forgotten = self.peers.take_inbox()
         request = DecisionRequest(
             position=(self.pose.x, self.pose.y),
             t=now - self.mission_start,
             own=own,
-            peer_samples=self._inbox_samples,
-            peer_plans=self._inbox_plans,
-            forgotten=self._inbox_forget,
+            peer_samples=samples,
+            peer_plans=plans,
+            forgotten=forgotten,
             export_belief=self._belief_due(now),
         )
         self._unsent_own = []
-        self._inbox_samples, self._inbox_plans, self._inbox_forget = [], [], []
         self.deciding = True
         return request
 

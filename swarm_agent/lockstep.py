@@ -257,13 +257,25 @@ class AgentDriver:
             else:
                 self.core.on_mic(message, now)
 
-    def apply_barrier(self, message: Clock) -> None:
-        """The tick's sensors, then exactly the peer messages its barrier names."""
-        if message.lockstep:
+    def apply_barrier(
+        self, message: Clock, sensors: tuple[Pose, MicPacket | None] | None = None
+    ) -> None:
+        """The tick's sensors, then exactly the peer messages its barrier names.
+
+        ``sensors``: the tick's own pose and microphone packet, handed over directly by a
+        transport that delivers exactly those (in-process); else the buffered ones.
+        """
+        if not message.lockstep:
+            self.core.release_all(message.t)  # ``begin`` released the sensors
+            return
+        if sensors is None:
             self.release_sensors(message.t)
-            self.core.release(message.sent, message.t)
-        else:
-            self.core.release_all(message.t)
+        else:  # as ``release_sensors`` orders them: the pose first
+            pose, mic = sensors
+            self.core.on_pose(pose, message.t)
+            if mic is not None:
+                self.core.on_mic(mic, message.t)
+        self.core.release(message.sent, message.t)
 
     def control_step(self, now: float) -> tuple[StepOutput, DecisionRequest | None, list[Gap]]:
         """One step of the core at ``now``; a decision request if the robot arrived."""
@@ -273,9 +285,12 @@ class AgentDriver:
         request = self.core.begin_decision(now) if out.wants_decision else None
         return out, request, self.core.take_gaps()
 
-    def step(self, message: Clock) -> TickStep:
-        """Barrier and control step of a tick ``begin`` accepted."""
-        self.apply_barrier(message)
+    def step(
+        self, message: Clock, sensors: tuple[Pose, MicPacket | None] | None = None
+    ) -> TickStep:
+        """Barrier and control step of a tick ``begin`` accepted (``sensors``: see
+        ``apply_barrier``)."""
+        self.apply_barrier(message, sensors)
         out, request, gaps = self.control_step(message.t)
         return TickStep(message.tick, message.t, out, request, gaps)
 

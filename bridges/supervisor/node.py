@@ -7,8 +7,8 @@ poses the motion-capture bridge (or ``swarm-fake-epuck``) publishes.
 
 from __future__ import annotations
 
-import json
 import logging
+import math
 import threading
 import time
 from pathlib import Path
@@ -27,6 +27,7 @@ from swarm_agent.protocol import (
     Pose,
     encode,
 )
+from swarm_agent.summary import MissionSummary, write_summary
 from swarm_agent.transport import (
     LeaveCheck,
     liveliness_handler,
@@ -252,28 +253,27 @@ class Supervisor:
         self._write_summary()
         return 0
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> MissionSummary:
         judge = self.judge
         now = time.monotonic()
-        return {
-            "case": self.case_name,
-            "phase": judge.phase,
-            "reason": judge.reason,
-            "who": judge.who,
-            "mission_time_s": judge.mission_time(now),
-            "ideal_time_s": judge.ideal_time_s(self.nominal_speed_mps),
-            "collisions": judge.collisions,
-            "robots": len(judge.robots),
-            "source": list(judge.source),
-            "noise": "real",
-            "dropped_messages": dict(self.drops.counts),
-            "dropped_total": self.drops.total,
-            "starts": [list(judge.starts.get(r, ())) for r in judge.robots],
-            "trajectories": [[list(p) for p in judge.tracks.get(r, [])] for r in judge.robots],
-        }
+        ideal = judge.ideal_time_s(self.nominal_speed_mps)
+        return MissionSummary(
+            case=self.case_name,
+            phase=judge.phase,
+            reason=judge.reason,
+            who=judge.who,
+            mission_time_s=judge.mission_time(now),
+            ideal_time_s=ideal if math.isfinite(ideal) else None,
+            collisions=judge.collisions,
+            robots=len(judge.robots),
+            source=judge.source,
+            noise="real",
+            dropped_messages=dict(self.drops.counts),
+            dropped_total=self.drops.total,
+            starts=[list(judge.starts.get(r, ())) for r in judge.robots],
+            trajectories=[judge.tracks.get(r, []) for r in judge.robots],
+        )
 
     def _write_summary(self) -> None:
-        if self.summary_path is None:
-            return
-        self.summary_path.parent.mkdir(parents=True, exist_ok=True)
-        self.summary_path.write_text(json.dumps(self.summary()) + "\n")
+        if self.summary_path is not None:
+            write_summary(self.summary_path, self.summary())

@@ -47,6 +47,7 @@ from swarm_agent.algorithms import registry
 from swarm_agent.config import Case, MissionFile, load_mission
 from swarm_agent.console import LEVELS, stop_on_signals
 from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.summary import read_summary
 
 log = logging.getLogger("swarm_mission")
 
@@ -174,7 +175,7 @@ def execute(
 
     def record(outcome: RunOutcome) -> None:
         result = outcome.result
-        if outcome.summary:
+        if outcome.summary is not None:
             png = plot_trajectories(
                 outcome.summary, result, mission, Path(result["dir"]) / "trajectories.png"
             )
@@ -254,7 +255,7 @@ def _outcome_of(future: concurrent.futures.Future[RunOutcome], spec: RunSpec) ->
         reason = f"the executor failed: {type(error).__name__}: {error}"
         log.error("run %s: %s", spec.run_id, reason)
         result = build_result(
-            spec, {}, [], wall=0.0, exit_codes={}, namespace="", run_dir=None,
+            spec, None, [], wall=0.0, exit_codes={}, namespace="", run_dir=None,
             phase="aborted", reason=reason,
         )  # fmt: skip
         return RunOutcome(spec, result)
@@ -425,7 +426,7 @@ def check_against_processes(
         twin = dataclasses.replace(spec, backend=PROCESSES, record=False)
         outcome = run_mission(twin, out / "check", stop)
         row = rows[spec.run_id]
-        summary = json.loads((Path(row["dir"]) / "sim.json").read_text())
+        summary = read_summary(Path(row["dir"]) / "sim.json")
         found = identity.differences(row, summary, outcome.result, outcome.summary)
         checks.append({"run_id": spec.run_id, "identical": not found, "differences": found})
         if found:

@@ -11,30 +11,33 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-# The results-row fields and summary fields the two backends must agree on.
+from swarm_agent.summary import MissionSummary
+
+# The results-row fields the two backends must agree on; the summaries' starts and
+# trajectories too (phase, finder, time and collisions are in the row).
 ROW_FIELDS = ("outcome", "mission_time_s", "found_by", "collisions", "ideal_time_s")
-SUMMARY_FIELDS = ("phase", "who", "mission_time_s", "collisions", "starts", "trajectories")
 
 
 def differences(
     row_a: Mapping[str, Any],
-    summary_a: Mapping[str, Any],
+    summary_a: MissionSummary | None,
     row_b: Mapping[str, Any],
-    summary_b: Mapping[str, Any],
+    summary_b: MissionSummary | None,
 ) -> list[str]:
     """What differs between two runs, one short line per field (empty: identical)."""
-    found: list[str] = []
-    for name in ROW_FIELDS:
-        if row_a.get(name) != row_b.get(name):
-            found.append(f"{name}: {row_a.get(name)!r} != {row_b.get(name)!r}")
-    for name in SUMMARY_FIELDS:
-        a, b = summary_a.get(name), summary_b.get(name)
-        if a == b:
-            continue
-        if name == "trajectories" and isinstance(a, list) and isinstance(b, list):
-            found.append(f"trajectories: {_first_divergence(a, b)}")
-        elif name not in ("phase", "who", "mission_time_s", "collisions"):  # said above
-            found.append(f"{name} differ")
+    found = [
+        f"{name}: {row_a.get(name)!r} != {row_b.get(name)!r}"
+        for name in ROW_FIELDS
+        if row_a.get(name) != row_b.get(name)
+    ]
+    if summary_a is None or summary_b is None:
+        return [*found, "a summary is missing"]
+    if summary_a.starts != summary_b.starts:
+        found.append("starts differ")
+    if summary_a.trajectories != summary_b.trajectories:
+        found.append(
+            f"trajectories: {_first_divergence(summary_a.trajectories, summary_b.trajectories)}"
+        )
     return found
 
 

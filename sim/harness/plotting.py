@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 from swarm_agent.config import MissionFile
+from swarm_agent.summary import MissionSummary
 
 Bounds = tuple[float, float, float, float]
 Track = tuple[Sequence[float], Sequence[float]]
@@ -83,25 +84,25 @@ def trajectory_figure() -> tuple[Figure, Axes]:
 
 
 def plot_trajectories(
-    summary: dict[str, Any], result: dict[str, Any], mission: MissionFile, path: Path
+    summary: MissionSummary, result: dict[str, Any], mission: MissionFile, path: Path
 ) -> Path:
     """One run's figure from its summary (``sim.json`` or ``supervisor.json``)."""
     arena = mission.arena
     fig, ax = trajectory_figure()
     tracks = {
         robot: ([p[1] for p in track], [p[2] for p in track])
-        for robot, track in enumerate(summary.get("trajectories", []))
+        for robot, track in enumerate(summary.trajectories)
     }
     draw_trajectories(
         ax,
         (arena.x_min, arena.x_max, arena.y_min, arena.y_max),
         tracks,
-        source=summary.get("source"),
+        source=summary.source,
         success_radius_m=mission.mission.success_radius_m,
-        finder=summary.get("who") if summary.get("phase") == "found" else None,
+        finder=summary.who if summary.phase == "found" else None,
     )
     outcome = result.get("outcome", "?")
-    time_s = summary.get("mission_time_s", float("nan"))
+    time_s = summary.mission_time_s
     ax.set_title(
         f"{result.get('case')} · {result.get('algorithm')} · {result.get('noise')}"
         f" · run {result.get('run')}\n"

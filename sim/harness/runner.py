@@ -16,12 +16,12 @@ import math
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from threadpoolctl import threadpool_limits
+import msgspec
 
 from sim.engine import run_inprocess
 from sim.harness.faults import (
@@ -37,6 +37,13 @@ from swarm_agent.config import Case, ResolvedMission, load_mission, replace, wri
 from swarm_agent.errors import ConfigError
 from swarm_agent.faults import BRIDGE_TARGET, SIM_TARGET, Fault, ProcessFault
 from swarm_agent.protocol import Keys
+from swarm_agent.summary import (
+    AgentTotals,
+    MissionSummary,
+    read_summary,
+    read_totals,
+    write_summary,
+)
 from swarm_agent.transport import zenoh_config
 
 log = logging.getLogger("swarm_mission")
@@ -110,7 +117,8 @@ class RunOutcome:
 
     spec: RunSpec
     result: dict[str, Any]
-    summary: dict[str, Any] = field(default_factory=dict)
+    summary: MissionSummary | None = None
+    # In-process runs: the agents' reports, for ``store_run`` to write.
     reports: list[dict[str, Any]] = field(default_factory=list)
 
 
@@ -247,25 +255,25 @@ def simulate(spec: RunSpec, resolved: ResolvedMission) -> RunOutcome:
     it can run in a worker process or on a Dask cluster; ``store_run`` writes its files."""
     started = time.monotonic()
     try:
-        with threadpool_limits(limits=1):
-            run = run_inprocess(
-                resolved.mission,
-                resolved.case,
-                robots=resolved.robots,
-                seed=resolved.seed,
-                algorithm=resolved.algorithm,
-            )
+        run = run_inprocess(
+            resolved.mission,
+            resolved.case,
+            robots=resolved.robots,
+            seed=resolved.seed,
+            algorithm=resolved.algorithm,
+        )
     except Exception as error:  # one broken run must not end a study
         log.exception("run %s failed in the engine", spec.run_id)
         result = build_result(
-            spec, {}, [], wall=time.monotonic() - started, exit_codes={}, namespace="",
+            spec, None, [], wall=time.monotonic() - started, exit_codes={}, namespace="",
             run_dir=None, phase="aborted", reason=f"the engine failed: {error}",
         )  # fmt: skip
         return RunOutcome(spec, result)
+    totals = [msgspec.convert(report, AgentTotals) for report in run.reports]
     result = build_result(
         spec,
         run.summary,
-        run.reports,
+        totals,
         wall=time.monotonic() - started,
         exit_codes={},
         namespace="",
@@ -279,8 +287,8 @@ def store_run(outcome: RunOutcome, out_dir: Path) -> RunOutcome:
     run_dir = out_dir / "runs" / outcome.spec.run_id
     clear_run_files(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    if outcome.summary:
-        (run_dir / SUMMARY_FILES[INPROCESS]).write_text(json.dumps(outcome.summary) + "\n")
+    if outcome.summary is not None:
+        write_summary(run_dir / SUMMARY_FILES[INPROCESS], outcome.summary)
     for robot, report in enumerate(outcome.reports):
         (run_dir / f"agent-{robot}.json").write_text(json.dumps(report, indent=2) + "\n")
     outcome.result["dir"] = str(run_dir)
@@ -376,12 +384,15 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
         stop_all(children)
     wall = time.monotonic() - started
     recording = run_dir / RECORDING_FILE
-    summary = _read_json(run_dir / SUMMARY_FILES[spec.backend])
-    reports = [_read_json(run_dir / f"agent-{r}.json") for r in range(spec.robots)]
     judge = children[0] if children else None
-    phase = summary.get("phase", "aborted")
-    reason = summary.get("reason", "")
-    if not summary:
+    # A summary counts only from a judge this run started that exited cleanly.
+    summary = read_summary(run_dir / SUMMARY_FILES[spec.backend])
+    if judge is None or judge.returncode != 0:
+        summary = None
+    totals = [read_totals(run_dir / f"agent-{r}.json") for r in range(spec.robots)]
+    phase = summary.phase if summary is not None else "aborted"
+    reason = summary.reason if summary is not None else ""
+    if summary is None:
         reason = f"{judge.name} crashed" if judge and judge.returncode not in (0, None) else reason
         reason = reason or "no summary"
         if judge is not None and not interrupted:
@@ -394,7 +405,7 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     result = build_result(
         spec,
         summary,
-        reports,
+        totals,
         wall=wall,
         exit_codes={c.name: c.returncode for c in children},
         namespace=namespace,
@@ -404,16 +415,16 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
         recording=recording if spec.record and recording.exists() else None,
         faults=applied,
     )
-    running = summary.get("running_monotonic")
+    running = summary.running_monotonic if summary is not None else None
     # From spawning the first process to the mission running (monotonic: one clock per host).
-    result["startup_s"] = float(running) - started if isinstance(running, float) else None
-    return RunOutcome(spec, result, summary, reports)
+    result["startup_s"] = running - started if running is not None else None
+    return RunOutcome(spec, result, summary)
 
 
 def build_result(
     spec: RunSpec,
-    summary: dict[str, Any],
-    reports: list[dict[str, Any]],
+    summary: MissionSummary | None,
+    totals: Sequence[AgentTotals | None],
     *,
     wall: float,
     exit_codes: dict[str, int | None],
@@ -424,16 +435,18 @@ def build_result(
     recording: Path | None = None,
     faults: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """The results row of one run, whichever backend ran it."""
-    phase = phase if phase is not None else summary.get("phase", "aborted")
-    reason = reason if reason is not None else summary.get("reason", "")
-    mission_time = float(summary.get("mission_time_s", math.nan))
-    ideal = float(summary.get("ideal_time_s", math.nan))
-    success = phase == "found"
-    reported_time = mission_time if success else spec.time_limit_s
-    dropped = {"sim": int(summary.get("dropped_total", 0))}
-    for robot, report in enumerate(reports):
-        dropped[f"agent-{robot}"] = int(report.get("dropped_total", 0))
+    """The results row of one run, whichever backend ran it (no summary: aborted)."""
+    if phase is None:
+        phase = summary.phase if summary is not None else "aborted"
+    if reason is None:
+        reason = summary.reason if summary is not None else ""
+    success = phase == "found" and summary is not None
+    reported_time = summary.mission_time_s if success and summary else spec.time_limit_s
+    ideal = summary.ideal_time_s if summary is not None else None
+    ideal = math.nan if ideal is None else ideal
+    agents = [t or AgentTotals() for t in totals]
+    dropped = {"sim": summary.dropped_total if summary is not None else 0}
+    dropped.update({f"agent-{robot}": t.dropped_total for robot, t in enumerate(agents)})
     return {
         "run_id": spec.run_id,
         "case": spec.case,
@@ -445,16 +458,16 @@ def build_result(
         "success": success,
         "outcome": phase,
         "reason": reason,
-        "found_by": summary.get("who"),
+        "found_by": summary.who if summary is not None else None,
         "mission_time_s": reported_time,
         "ideal_time_s": ideal,
-        "time_ratio": reported_time / ideal if ideal and ideal > 0 else None,
-        "collisions": int(summary.get("collisions", 0)),
+        "time_ratio": reported_time / ideal if ideal > 0 else None,
+        "collisions": summary.collisions if summary is not None else 0,
         "wall_time_s": wall,
-        "sim_wall_time_s": float(summary.get("sim_wall_time_s", 0.0)),
-        "tick_timeouts": int(summary.get("tick_timeouts", 0)),
-        "decisions": sum(int(a.get("decisions", 0)) for a in reports),
-        "samples": sum(int(a.get("samples", 0)) for a in reports),
+        "sim_wall_time_s": summary.sim_wall_time_s if summary is not None else 0.0,
+        "tick_timeouts": summary.tick_timeouts if summary is not None else 0,
+        "decisions": sum(t.decisions for t in agents),
+        "samples": sum(t.samples for t in agents),
         "dropped_messages": dropped,
         "exit_codes": exit_codes,
         "namespace": namespace,
@@ -607,11 +620,3 @@ def _wait(
         if stop.wait(0.05):
             return "interrupted"
     return None
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}

@@ -55,4 +55,4 @@ def test_both_backends_make_the_same_mission(
     assert processes.result["outcome"] in ("found", "timeout"), processes.result["reason"]
     found = differences(processes.result, processes.summary, inprocess.result, inprocess.summary)
     assert not found, found
-    assert len(inprocess.summary["trajectories"]) == 4
+    assert inprocess.summary is not None and len(inprocess.summary.trajectories) == 4

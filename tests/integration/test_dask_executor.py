@@ -9,7 +9,6 @@ tick for tick.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import sys
@@ -21,6 +20,7 @@ import pytest
 from helpers import Proc, Processes, free_tcp_port, read_json, run_script, script, wait_for
 
 from sim.harness import identity
+from swarm_agent.summary import MissionSummary, read_summary
 
 pytestmark = pytest.mark.slow
 
@@ -122,8 +122,10 @@ def _rows(out: Path) -> list[dict[str, Any]]:
         return []
 
 
-def _summary(row: dict[str, Any]) -> dict[str, Any]:
-    return dict(json.loads((Path(row["dir"]) / "sim.json").read_text()))
+def _summary(row: dict[str, Any]) -> MissionSummary:
+    summary = read_summary(Path(row["dir"]) / "sim.json")
+    assert summary is not None, row["dir"]
+    return summary
 
 
 def test_a_campaign_on_a_dask_cluster_makes_the_same_runs_as_a_local_pool(
@@ -168,7 +170,7 @@ def test_a_campaign_on_a_dask_cluster_makes_the_same_runs_as_a_local_pool(
         for name in identity.ROW_FIELDS:
             assert row[name] == twin[name], (row["run_id"], name)
         summary = _summary(row)
-        assert summary["trajectories"], row["run_id"]
+        assert summary.trajectories, row["run_id"]
         assert identity.differences(row, summary, twin, _summary(twin)) == [], row["run_id"]
         assert row["spec"] == twin["spec"]
 

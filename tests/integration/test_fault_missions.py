@@ -61,7 +61,8 @@ def _agent_stats(outcome: RunOutcome, robot: int) -> dict[str, Any]:
 
 
 def _track_after(outcome: RunOutcome, robot: int, t: float) -> list[tuple[float, float]]:
-    return [(x, y) for tt, x, y in outcome.summary["trajectories"][robot] if tt >= t]
+    assert outcome.summary is not None, outcome.result["reason"]
+    return [(x, y) for tt, x, y in outcome.summary.trajectories[robot] if tt >= t]
 
 
 def test_a_killed_agent_stops_its_robot_and_the_swarm_still_finds_the_source(
@@ -103,7 +104,8 @@ def test_lost_observations_are_filled_from_history_and_change_nothing(tmp_path: 
     assert all(s["barrier_timeouts"] == 0 for s in stats)
     # Every lost batch came back before the barrier that needed it: lockstep stays exact.
     assert lossy.result["mission_time_s"] == clean.result["mission_time_s"]
-    assert lossy.summary["trajectories"] == clean.summary["trajectories"]
+    assert lossy.summary is not None and clean.summary is not None
+    assert lossy.summary.trajectories == clean.summary.trajectories
 
 
 def test_a_restarted_agent_recovers_every_observation_within_two_seconds(tmp_path: Path) -> None:

@@ -15,13 +15,13 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 import zenoh
 from helpers import write_mission
 
 from sim.harness.runner import RunOutcome, RunSpec, run_mission
+from swarm_agent.summary import MissionSummary
 from swarm_agent.transport import use_small_runtime
 
 COMPARED = ("phase", "mission_time_s", "who", "ticks", "collisions", "trajectories")
@@ -112,12 +112,13 @@ def _run_together(
     return outcomes, spans
 
 
-def _check_clean(outcome: RunOutcome) -> dict[str, Any]:
+def _check_clean(outcome: RunOutcome) -> MissionSummary:
     result = outcome.result
     assert result["outcome"] == "found", (result["reason"], result["dir"])
     assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
     assert result["tick_timeouts"] == 0, "a timeout makes a run depend on timing"
     assert set(result["dropped_messages"].values()) == {0}, result["dropped_messages"]
+    assert outcome.summary is not None
     return outcome.summary
 
 
@@ -153,6 +154,6 @@ def test_two_missions_on_one_router_do_not_hear_each_other(
         assert {key.split("/")[1] for key in heard[ns]} == {str(r) for r in range(robots)}
         assert {f"robot/{r}/cmd" for r in range(robots)} <= heard[ns]
     # A beside B is A alone, tick for tick.
-    assert {key: beside[key] for key in COMPARED} == {key: alone[key] for key in COMPARED}
+    assert {k: getattr(beside, k) for k in COMPARED} == {k: getattr(alone, k) for k in COMPARED}
     counted = ("decisions", "samples")
     assert [together["a"].result[k] for k in counted] == [solo.result[k] for k in counted]

@@ -481,7 +481,7 @@ def test_peer_plan_makes_a_neighbour_and_leaving_forgets_it() -> None:
     # Robot 1 (higher id, driving) is right in front: robot 0 yields to it.
     core.on_peer_plan(_plan(1, seq=1, t=0.0, x=0.1, y=0.0, waypoint=(-0.5, 0.0)), 0.5)
     _release(core, 0.5)
-    assert [n.robot for n in core.neighbours(0.5)] == [1]
+    assert [n.robot for n in core.peers.neighbours(0.5)] == [1]
     _pose(core, 0.52)
     out = core.step(0.52, DT)
     assert out.activity == "yielding"
@@ -494,7 +494,7 @@ def test_peer_plan_makes_a_neighbour_and_leaving_forgets_it() -> None:
 
     core.on_peer_left(1)
     core.on_peer_left(0)  # our own id: nothing to forget
-    assert core.neighbours(0.54) == []
+    assert core.peers.neighbours(0.54) == []
     _pose(core, 0.54)
     out = core.step(0.54, DT)
     assert out.activity == "driving" and out.v > 0
@@ -515,7 +515,7 @@ def test_peer_plan_with_a_repeated_seq_is_ignored() -> None:
     ):
         core.on_peer_plan(plan, 0.5)
         _release(core, 0.5)
-    (neighbour,) = core.neighbours(0.5)
+    (neighbour,) = core.peers.neighbours(0.5)
     assert (neighbour.robot, neighbour.x, neighbour.y) == (3, 0.5, 0.5)
 
 

@@ -12,7 +12,8 @@ from swarm_agent.algorithms.base import Proposal
 from swarm_agent.algorithms.pso import ParticleSwarm
 from swarm_agent.cli import build_core
 from swarm_agent.config import MissionFile
-from swarm_agent.core import PEER_FORGET_S, AgentCore, DecisionRequest, Gap, StepOutput
+from swarm_agent.core import AgentCore, DecisionRequest, Gap, StepOutput
+from swarm_agent.exchange import PEER_FORGET_S
 from swarm_agent.protocol import MicPacket, MissionState, ObsBatch, Plan, Pose
 
 DT = 0.02
@@ -210,20 +211,20 @@ def test_a_gone_peer_is_not_waited_for_and_a_returning_one_numbers_plans_from_on
     for seq in (1, 2, 3):
         core.on_peer_plan(_plan(1, seq, x=0.1 * seq), 0.0)
     core.release([(1, 0, 3)], 0.0)
-    (neighbour,) = core.neighbours(0.0)
+    (neighbour,) = core.peers.neighbours(0.0)
     assert neighbour.x == pytest.approx(0.3)
 
     core.on_peer_left(1, 0.5)
     assert core.stats.peers_forgotten == [(1, 0.5, "left")]
     assert core.missing_ranges([(1, 9, 5), (2, 1, 0)]) == [Gap(2, "obs", 0, 1)]
-    assert core.neighbours(0.5) == []
+    assert core.peers.neighbours(0.5) == []
 
     core.on_peer_joined(1)  # restarted: its plans count from 1 again
     assert core.missing_ranges([(1, 0, 1)]) == [Gap(1, "plan", 1, 2)]
     core.on_peer_plan(_plan(1, 1, x=-0.4), 0.6)
     assert core.missing_ranges([(1, 0, 1)]) == []
     core.release([(1, 0, 1)], 0.6)
-    (neighbour,) = core.neighbours(0.6)
+    (neighbour,) = core.peers.neighbours(0.6)
     assert neighbour.x == pytest.approx(-0.4)
     request = _decide(core, 0.6)
     assert request.forgotten == [1]
@@ -236,7 +237,7 @@ def test_a_returning_peer_is_accepted_in_real_time_too() -> None:
     core.on_peer_left(1)
     core.on_peer_joined(1)
     core.on_peer_plan(_plan(1, 1, x=-0.2), 0.1)
-    (neighbour,) = core.neighbours(0.1)
+    (neighbour,) = core.peers.neighbours(0.1)
     assert neighbour.x == pytest.approx(-0.2)
     assert core.stats.peers_forgotten == [], "no clock time given, nothing recorded"
 
