@@ -7,8 +7,9 @@ Writes ``bench-results/engine.json``:
 * the process backend's start-up, from spawning the first process to ``running``, for 4
   agents (median of 3 runs of the demo mission);
 * the whole paper campaign (200 runs) with ``--backend inprocess --jobs 2``; target 4 min;
-* 16 robots in a 10 m x 10 m arena for 1500 s in-process (bs-p); target 3 min, no tick
-  skipped.
+* 16 robots in a 10 m x 10 m arena for 1500 s in-process; target 3 min, no tick skipped.
+  With random-walk, so that this measures the engine: with bs-p the planner's GP refits
+  dominate (docs/architecture.md, "Speed").
 
 Each case runs as its own ``swarm-mission`` command, as a user would run it.
 """
@@ -131,7 +132,7 @@ def test_sixteen_robots_in_a_ten_metre_arena_for_1500_s(tmp_path: Path) -> None:
     config = tmp_path / "big.toml"
     config.write_text(
         '[mission]\nname = "big"\nrobots = 16\ntime_limit_s = 1500.0\n'
-        'success_radius_m = 0.001\nalgorithm = "bs-p"\nseed = 1\n\n'
+        'success_radius_m = 0.001\nalgorithm = "random-walk"\nseed = 1\n\n'
         "[arena]\nx_min = -5.0\nx_max = 5.0\ny_min = -5.0\ny_max = 5.0\n\n"
         '[source]\nnoise = "noisy"\n\n[sim]\nclock = "lockstep"\n\n'
         '[[cases]]\nname = "far"\nstart = [-4.0, -4.0]\nsource = [4.0, 4.0]\n'
