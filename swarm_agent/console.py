@@ -13,7 +13,7 @@ LEVELS = ("debug", "info", "warning", "error")
 def setup_logging(level: str, name: str) -> None:
     logging.basicConfig(
         level=getattr(logging, level.upper()),
-        format=f"%(asctime)s {name} %(levelname)s %(message)s",
+        format=f"%(asctime)s.%(msecs)03d {name} %(levelname)s %(message)s",
         datefmt="%H:%M:%S",
     )
 

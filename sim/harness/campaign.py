@@ -46,7 +46,7 @@ from sim.harness.runner import (
 from swarm_agent.algorithms import registry
 from swarm_agent.config import Case, MissionFile, load_mission
 from swarm_agent.console import LEVELS, stop_on_signals
-from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.errors import ConfigError, SwarmSearchError, UnknownAlgorithmError
 from swarm_agent.summary import read_summary
 
 log = logging.getLogger("swarm_mission")
@@ -68,11 +68,11 @@ def select_cases(mission: MissionFile, names: Sequence[str]) -> list[Case]:
 
 def check_algorithm(name: str, mission: MissionFile, field: str) -> None:
     """Unknown algorithms and bad parameters fail before any run, naming ``field``."""
-    known = registry.available()
-    if name not in known:
-        installed = ", ".join(sorted(known))
-        raise ConfigError(field, f"unknown algorithm {name!r}; installed: {installed}")
-    registry.parse_params(name, known[name], mission.algorithms.get(name, {}))
+    try:
+        cls = registry.algorithm_class(name)  # loads only this one (naive-gp takes a second)
+    except UnknownAlgorithmError as error:
+        raise ConfigError(field, error.problem) from None
+    registry.parse_params(name, cls, mission.algorithms.get(name, {}))
 
 
 def plan_campaign(

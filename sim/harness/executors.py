@@ -24,7 +24,7 @@ from threadpoolctl import threadpool_limits
 
 from swarm_agent.errors import ConfigError, SwarmSearchError
 
-DASK_CONNECT_TIMEOUT_S = 10.0
+DASK_CONNECT_TIMEOUT_S = 5.0  # a scheduler on the network answers in well under 1 s
 
 
 def default_jobs(backend: str) -> int:

@@ -48,7 +48,6 @@ from swarm_agent.algorithms.base import (
 )
 from swarm_agent.algorithms.coverage import CoverageGrid, inside_arena
 from swarm_agent.gp import Belief, FieldBelief
-from swarm_agent.gp.naive import RefitEveryDecisionBelief
 
 Fraction = Annotated[float, msgspec.Meta(ge=0, le=1)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0)]
@@ -340,13 +339,3 @@ class BayesSwarmP(BayesSwarm):
     ) -> Callable[[FloatArray], FloatArray]:
         diagonal = self.context.arena.diagonal
         return lambda points: acquisition.bsp_penalty(points, peers, diagonal)
-
-
-class NaiveGpBsP(BayesSwarmP):
-    """BS-P on the naive belief (``RefitEveryDecisionBelief``): the decision-time baseline.
-    Same acquisition, same data; only the GP is refit from scratch at every decision."""
-
-    name: ClassVar[str] = "naive-gp"
-
-    def _make_belief(self) -> Belief:
-        return RefitEveryDecisionBelief(self.context.rng, self.coverage.points)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -45,8 +46,10 @@ def test_scan_writes_the_samples_of_a_lawnmower_path(tmp_path: Path) -> None:
     # The derived mission: one robot, lawnmower, the mission was not ended by the source.
     derived = (tmp_path / "work" / "scan.toml").read_text()
     assert '"algorithm" = "lawnmower"' in derived and '"robots" = 1' in derived
-    summary = (tmp_path / "work" / "runs" / "S-lawnmower-clean-r0" / "sim.json").read_text()
-    assert '"phase": "timeout"' in summary
+    summary = json.loads(
+        (tmp_path / "work" / "runs" / "S-lawnmower-clean-r0" / "sim.json").read_text()
+    )
+    assert summary["phase"] == "timeout"
 
     # swarm-map draws it.
     png = tmp_path / "map.png"
