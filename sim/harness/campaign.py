@@ -25,9 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.harness import identity
-from sim.harness.boxplots import plot_mission_times
 from sim.harness.executors import check_jobs, dask_address, default_jobs, open_executor
-from sim.harness.plotting import plot_trajectories
 from sim.harness.report import format_csv, format_markdown, format_table, summarise
 from sim.harness.runner import (
     BACKENDS,
@@ -176,6 +174,8 @@ def execute(
     def record(outcome: RunOutcome) -> None:
         result = outcome.result
         if outcome.summary is not None:
+            from sim.harness.plotting import plot_trajectories  # noqa: PLC0415 (matplotlib)
+
             png = plot_trajectories(
                 outcome.summary, result, mission, Path(result["dir"]) / "trajectories.png"
             )
@@ -290,6 +290,8 @@ def write_reports(out: Path, results: list[dict[str, Any]], mission: MissionFile
         (out / "results.md").write_text(format_markdown(rows) + "\n")
         (out / "results.csv").write_text(format_csv(rows))
         written += [out / "results.md", out / "results.csv"]
+        from sim.harness.boxplots import plot_mission_times  # noqa: PLC0415 (matplotlib)
+
         written += plot_mission_times(results, out / "mission-times", mission)
     return written
 

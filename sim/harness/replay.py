@@ -7,7 +7,6 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from sim.recording.figures import plot_belief_panels, plot_recorded_trajectories
 from sim.recording.reader import Recording, read_recording
 from swarm_agent.config import load_mission
 from swarm_agent.console import LEVELS
@@ -129,6 +128,11 @@ def replay_command(args: argparse.Namespace) -> int:
         return 0
     out = args.out or args.recording.parent
     stem = args.recording.stem
+    from sim.recording.figures import (  # noqa: PLC0415 (matplotlib: a second of start-up)
+        plot_belief_panels,
+        plot_recorded_trajectories,
+    )
+
     written = plot_recorded_trajectories(
         recording, out / f"{stem}-trajectories", source=source, arena=arena,
         success_radius_m=radius,

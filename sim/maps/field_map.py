@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import RBFInterpolator
 
 from swarm_agent.errors import SwarmSearchError
 
@@ -162,6 +161,9 @@ class FieldInterpolator:
         self.bounds = pooled.bounds
         self.low = float(pooled.spl.min())
         self.high = float(pooled.spl.max())
+        # scipy.interpolate costs half a second to import: only those who draw a map pay it.
+        from scipy.interpolate import RBFInterpolator  # noqa: PLC0415
+
         self._rbf = RBFInterpolator(
             points, pooled.spl, kernel="linear", degree=1, smoothing=smoothing, neighbors=neighbours
         )
