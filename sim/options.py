@@ -13,8 +13,8 @@ from swarm_agent.config import (
     Case,
     MissionFile,
     load_mission,
-    load_resolved,
     replace,
+    resolved_instead_of,
 )
 from swarm_agent.errors import ConfigError
 
@@ -49,10 +49,7 @@ def resolve_world(args: argparse.Namespace) -> tuple[MissionFile, Case, int, int
     """Apply the options of ``add_world_arguments``: returns (mission, case, robots, seed)."""
     if args.mission:
         flags = ("config", "case", "robots", "seed", "noise")
-        given = [f"--{n}" for n in flags if getattr(args, n) is not None]
-        if given:
-            raise ConfigError("--mission", f"takes no {', '.join(given)}: it has them all")
-        resolved = load_resolved(args.mission)
+        resolved = resolved_instead_of(args.mission, {n: getattr(args, n) for n in flags})
         return resolved.mission, resolved.case, resolved.robots, resolved.seed
     mission = load_mission(args.config) if args.config else MissionFile()
     if args.case:

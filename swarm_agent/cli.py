@@ -11,7 +11,7 @@ from threadpoolctl import threadpool_limits
 
 from swarm_agent import __version__
 from swarm_agent.algorithms import registry
-from swarm_agent.config import MissionFile, load_mission, load_resolved
+from swarm_agent.config import MissionFile, load_mission, resolved_instead_of
 from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
 from swarm_agent.core import build_core
 from swarm_agent.errors import ConfigError, SwarmSearchError
@@ -69,10 +69,7 @@ def _mission_of(args: argparse.Namespace) -> tuple[MissionFile, str, int, int | 
     """(mission, algorithm, seed, robots) from ``--mission`` or the mission file and flags."""
     if args.mission:
         flags = ("config", "algorithm", "seed", "robots")
-        given = [f"--{n}" for n in flags if getattr(args, n) is not None]
-        if given:
-            raise ConfigError("--mission", f"takes no {', '.join(given)}: it has them all")
-        resolved = load_resolved(args.mission)
+        resolved = resolved_instead_of(args.mission, {n: getattr(args, n) for n in flags})
         return resolved.mission, resolved.algorithm, resolved.seed, resolved.robots
     mission = load_mission(args.config) if args.config else MissionFile()
     algorithm_name = args.algorithm or mission.mission.algorithm

@@ -485,6 +485,15 @@ class ResolvedMission(_Section, frozen=True, kw_only=True):
     algorithm: str
 
 
+def resolved_instead_of(path: str | Path, given: dict[str, object]) -> ResolvedMission:
+    """The resolved mission of ``--mission PATH``, which takes none of the flags ``given``
+    (option name to value; None is not given): it has them all."""
+    clash = [f"--{name}" for name, value in given.items() if value is not None]
+    if clash:
+        raise ConfigError("--mission", f"takes no {', '.join(clash)}: it has them all")
+    return load_resolved(path)
+
+
 def write_resolved(path: Path, resolved: ResolvedMission) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(msgspec.json.format(msgspec.json.encode(resolved)) + b"\n")

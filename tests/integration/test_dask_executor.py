@@ -128,15 +128,21 @@ def _summary(row: dict[str, Any]) -> MissionSummary:
     return summary
 
 
-def test_a_campaign_on_a_dask_cluster_makes_the_same_runs_as_a_local_pool(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+@pytest.fixture
+def config(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The mission file, with the environment every child of a Dask test gets."""
     pytest.importorskip("distributed")
     if not DASK.exists():
         pytest.skip(f"no dask console script next to {sys.executable}")
     _one_blas_thread_and_local_scratch(monkeypatch, tmp_path)
-    config = tmp_path / "mission.toml"
-    config.write_text(MISSION)
+    path = tmp_path / "mission.toml"
+    path.write_text(MISSION)
+    return path
+
+
+def test_a_campaign_on_a_dask_cluster_makes_the_same_runs_as_a_local_pool(
+    tmp_path: Path, config: Path
+) -> None:
     on_dask, local = tmp_path / "dask", tmp_path / "local"
     campaign = [script("swarm-mission"), "campaign", str(config), "--backend", "inprocess"]
 
@@ -176,14 +182,8 @@ def test_a_campaign_on_a_dask_cluster_makes_the_same_runs_as_a_local_pool(
 
 
 def test_losing_the_scheduler_ends_the_campaign_with_one_line_and_keeps_the_runs_made(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, config: Path
 ) -> None:
-    pytest.importorskip("distributed")
-    if not DASK.exists():
-        pytest.skip(f"no dask console script next to {sys.executable}")
-    _one_blas_thread_and_local_scratch(monkeypatch, tmp_path)
-    config = tmp_path / "mission.toml"
-    config.write_text(MISSION)
     out = tmp_path / "out"
     planned = 3 * len(RUN_IDS)
     with Processes(tmp_path / "campaign") as procs, dask_cluster(tmp_path) as (address, scheduler):

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import pytest
 
-from swarm_agent.config import MissionFile, load_mission, parse_mission
+from swarm_agent.config import (
+    MissionFile,
+    ResolvedMission,
+    load_mission,
+    parse_mission,
+    resolved_instead_of,
+    write_resolved,
+)
 from swarm_agent.epuck import MAX_WHEEL_SPEED_MPS
 from swarm_agent.errors import ConfigError, SwarmSearchError
 
@@ -215,3 +222,20 @@ def test_a_bad_choice_lists_the_allowed_values(tmp_path: Path) -> None:
         load_mission(path)
     message = str(caught.value)
     assert message.endswith("source.noise: 'loud' is not one of 'clean', 'lab-like', 'noisy'")
+
+
+def test_a_resolved_mission_round_trips_and_takes_no_flag_it_holds(tmp_path: Path) -> None:
+    mission = load_mission(EXAMPLES / "paper.toml")
+    resolved = ResolvedMission(
+        mission=mission, case=mission.cases[2], robots=4, seed=9, algorithm="bs-p"
+    )
+    path = write_resolved(tmp_path / "mission.json", resolved)
+    assert resolved_instead_of(path, {"config": None, "seed": None}) == resolved
+    with pytest.raises(ConfigError, match=r"--mission: takes no --seed: it has them all"):
+        resolved_instead_of(path, {"config": None, "seed": 3})
+    path.write_text('{"version": 1, "mission": {}}')
+    with pytest.raises(ConfigError, match="case"):
+        resolved_instead_of(path, {})
+    path.write_text("not json")
+    with pytest.raises(ConfigError, match="--mission: .* is not a resolved mission"):
+        resolved_instead_of(path, {})
