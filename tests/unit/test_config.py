@@ -237,5 +237,5 @@ def test_a_resolved_mission_round_trips_and_takes_no_flag_it_holds(tmp_path: Pat
     with pytest.raises(ConfigError, match="case"):
         resolved_instead_of(path, {})
     path.write_text("not json")
-    with pytest.raises(ConfigError, match="--mission: .* is not a resolved mission"):
+    with pytest.raises(ConfigError, match=r"--mission: .* is not a resolved mission"):
         resolved_instead_of(path, {})
