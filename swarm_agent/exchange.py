@@ -9,7 +9,7 @@ core empties at each decision.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -38,6 +38,15 @@ class Gap:
 class _Peer:
     plan: Plan
     received_at: float
+    neighbour: Neighbour  # built once per plan: every control step reads it
+
+
+def _due(held: Mapping[int, object], stop: int) -> list[int]:
+    """The held sequence numbers below ``stop``, in order (mostly one or none)."""
+    if len(held) == 1:
+        [seq] = held
+        return [seq] if seq < stop else []
+    return sorted(seq for seq in held if seq < stop)
 
 
 class ExchangeStats(Protocol):
@@ -152,11 +161,11 @@ class PeerExchange:
         for robot, obs_sent, plans_sent in sorted(sent):
             held_obs = self._held_obs.get(robot)
             if held_obs:
-                for seq in sorted(s for s in held_obs if s < obs_sent):
+                for seq in _due(held_obs, obs_sent):
                     self._accept_obs(held_obs.pop(seq))
             held_plans = self._held_plans.get(robot)
             if held_plans:
-                for seq in sorted(s for s in held_plans if s <= plans_sent):
+                for seq in _due(held_plans, plans_sent + 1):
                     self._accept_plan(held_plans.pop(seq), now)
 
     def release_all(self, now: float) -> None:
@@ -186,7 +195,8 @@ class PeerExchange:
         if plan.seq <= self._plan_seen.get(plan.robot, 0):
             return
         self._plan_seen[plan.robot] = plan.seq
-        self._peers[plan.robot] = _Peer(plan, now)
+        here = Neighbour(plan.robot, plan.x, plan.y, plan.activity == "driving")
+        self._peers[plan.robot] = _Peer(plan, now, here)
         if plan.robot in self._stale:
             self._stale.discard(plan.robot)
             previous = None  # the algorithm forgot it: tell its plan again
@@ -243,7 +253,5 @@ class PeerExchange:
 
     def neighbours(self, now: float) -> list[Neighbour]:
         return [
-            Neighbour(p.plan.robot, p.plan.x, p.plan.y, p.plan.activity == "driving")
-            for p in self._peers.values()
-            if now - p.received_at <= PEER_PLAN_TIMEOUT_S
+            p.neighbour for p in self._peers.values() if now - p.received_at <= PEER_PLAN_TIMEOUT_S
         ]

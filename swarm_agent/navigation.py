@@ -196,6 +196,14 @@ class Navigator:
             return NavCommand(v=0.0, omega=0.0, arrived=True, yielding=False)
 
         course = math.atan2(dy, dx)
+        # Only peers within reach of any rule below can change the command; the rest are
+        # dropped before their bearings are worked out (16 robots: 15 peers every step).
+        reach = max(settings.safe_distance_m, CONTACT_DISTANCE_M)
+        neighbours = [
+            peer
+            for peer in neighbours
+            if self._is_peer(peer) and math.hypot(peer.x - x, peer.y - y) < reach
+        ]
         seen = [self._see(peer, x, y, yaw, course) for peer in neighbours]
         if self._must_yield(neighbours, seen):
             if self._yielded_s < self.yield_patience_s:

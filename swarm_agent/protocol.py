@@ -60,7 +60,7 @@ class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=F
 
 def _require_finite(what: str, *values: float) -> None:
     """Raise ``ValueError`` (so the edge decoder drops the message) on a NaN or infinity."""
-    if not all(math.isfinite(value) for value in values):
+    if not all(map(math.isfinite, values)):
         raise ValueError(f"{what} has a non-finite value")
 
 
