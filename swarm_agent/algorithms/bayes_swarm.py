@@ -72,6 +72,7 @@ class BayesSwarmParams(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     stagger_s: NonNegative = 0.3
     clear_spread_db: NonNegative = 4.0
     refit_growth: Annotated[float, msgspec.Meta(gt=1)] = 1.25
+    fit_points: Annotated[int, msgspec.Meta(ge=16, le=2000)] = 80  # see docs/algorithms.md
     explore_alpha: Fraction = 0.1
     explore_epsilon_m: NonNegative = 0.1
 
@@ -122,6 +123,7 @@ class BayesSwarm(SearchAlgorithm):
             self.context.arena,
             fixed_points=self.coverage.points,
             refit_growth=self.settings.refit_growth,
+            max_fit_points=self.settings.fit_points,
         )
 
     # -- data ---------------------------------------------------------------------------

@@ -73,8 +73,8 @@ class FieldBelief:
         *,
         fixed_points: FloatArray | None = None,
         cell_m: float = 0.02,
-        pool_factors: tuple[int, ...] = (2, 4, 5, 10),
-        max_fit_points: int = 400,
+        pool_factors: tuple[int, ...] = (2, 3, 4, 5, 6, 8, 10),
+        max_fit_points: int = 80,
         refit_growth: float = 1.25,
         min_fit_samples: int = 8,
         bounds: HyperBounds | None = None,
@@ -97,6 +97,7 @@ class FieldBelief:
         self.fits = 0
         self._fitted_at = 0
         self._field: SparseField | None = None
+        self._pool_index = 0
 
     @property
     def samples(self) -> int:
@@ -138,10 +139,12 @@ class FieldBelief:
         """The cells pooled coarsely enough to give at most ``max_fit_points`` points
         (trying the ``pool_factors`` in turn), normalised, for the likelihood. Pooling on
         the grid, not subsampling, keeps the fit the same when the arena is turned."""
-        for factor in self.pool_factors:
+        # Cells are only ever added, so the factor never shrinks: start from the last one.
+        for factor in self.pool_factors[self._pool_index :]:
             points, counts, sums, sums_sq = self.cells.coarsened(factor)
             if len(counts) <= self.max_fit_points:
                 break
+            self._pool_index = min(self._pool_index + 1, len(self.pool_factors) - 1)
         means = sums / counts
         scatter = np.maximum(sums_sq - sums * means, 0.0) / (scale * scale)
         return PooledData(points, counts, (means - offset) / scale, scatter)

@@ -57,31 +57,47 @@ def negative_log_posterior(
 
     ``d2`` (the pairwise squared distances of ``data.points``) may be passed in: it does
     not change between the evaluations of one fit.
+
+    The gradient uses ``tr(K^-1 dK)`` and ``alpha^T dK alpha`` without forming
+    ``K^-1 - alpha alpha^T``: the signal-variance term needs only the diagonal of
+    ``K^-1`` (``tr(K^-1 K_signal) = p - tr(K^-1 D)``, ``D`` the diagonal noise), and the
+    length-scale term one product with the lower triangle. Four p x p temporaries instead
+    of a dozen: at 300 points an evaluation is several times faster.
     """
     lengthscale, signal_var, noise_var = np.exp(theta)
     if d2 is None:
         d2 = squared_distances(data.points, data.points)
-    r = np.exp(d2 * (-0.5 / lengthscale**2))
-    k_signal = signal_var * r
-    k = k_signal + np.diag(noise_var / data.counts)
-    k[np.diag_indices_from(k)] += 1e-8
-    factor = cho_factor(k, lower=True, check_finite=False)
+    p = len(data.means)
+    r = d2 * (-0.5 / lengthscale**2)
+    np.exp(r, out=r)  # the unit-variance kernel
+    k = r * signal_var
+    diagonal = noise_var / data.counts + 1e-8
+    k.flat[:: p + 1] += diagonal
+    factor = cho_factor(k, lower=True, overwrite_a=True, check_finite=False)
     alpha = cho_solve(factor, data.means, check_finite=False)
     log_det = 2.0 * float(np.sum(np.log(np.diag(factor[0]))))
-    k_inv, info = dpotri(factor[0], lower=1)
+    k_inv, info = dpotri(factor[0], lower=1, overwrite_c=1)
     if info != 0:
         raise np.linalg.LinAlgError("kernel matrix inverse failed")
-    k_inv = np.tril(k_inv) + np.tril(k_inv, -1).T
+    inv_diag = np.diag(k_inv).copy()
+    # sum_ij K^-1_ij r_ij d2_ij over the whole matrix: twice the strict lower triangle
+    # (d2 is zero on the diagonal); dpotri leaves the upper triangle undefined.
+    r *= d2
+    trace_length = 2.0 * float(np.einsum("ij,ij->", np.tril(k_inv, -1), r))
+    quad_length = float(alpha @ (r @ alpha))
     within_dof = float(np.sum(data.counts - 1.0))
     within = float(np.sum(data.scatter))
-    value = 0.5 * float(data.means @ alpha) + 0.5 * log_det
+    fit = float(data.means @ alpha)
+    value = 0.5 * fit + 0.5 * log_det
     value += 0.5 * within_dof * math.log(noise_var) + 0.5 * within / noise_var
-    w = k_inv - np.outer(alpha, alpha)
+    trace_signal = p - float(inv_diag @ diagonal)
+    quad_signal = fit - float((alpha * alpha) @ diagonal)
+    noise_diag = noise_var / data.counts
     grad = np.array(
         [
-            0.5 * float(np.sum(w * (k_signal * d2 / lengthscale**2))),
-            0.5 * float(np.sum(w * k_signal)),
-            0.5 * float(np.sum(np.diag(w) * noise_var / data.counts))
+            0.5 * signal_var / lengthscale**2 * (trace_length - quad_length),
+            0.5 * (trace_signal - quad_signal),
+            0.5 * float((inv_diag - alpha * alpha) @ noise_diag)
             + 0.5 * within_dof
             - 0.5 * within / noise_var,
         ]
@@ -90,6 +106,13 @@ def negative_log_posterior(
     value += 0.5 * float(z @ z)
     grad += z / prior.spreads()
     return value, grad
+
+
+FIT_FTOL = 1e-6
+"""L-BFGS-B stops when the objective changes by less than this, relative. Its default
+(2e-9) keeps a warm-started fit creeping for a dozen more evaluations towards changes of
+the length scale far below a percent, and each evaluation is a Cholesky factorisation in
+the decision that triggers the refit."""
 
 
 def fit_hyperparameters(
@@ -117,7 +140,7 @@ def fit_hyperparameters(
                 jac=True,
                 method="L-BFGS-B",
                 bounds=bounds.log_bounds(),
-                options={"maxiter": max_iterations},
+                options={"maxiter": max_iterations, "ftol": FIT_FTOL},
             )
         except (np.linalg.LinAlgError, ValueError):
             continue
@@ -126,3 +149,4 @@ def fit_hyperparameters(
     if best is None:
         return bounds.clip(start)
     return bounds.clip(Hyperparameters.from_log(best[1]))
+

@@ -337,7 +337,7 @@ def test_fitted_hyperparameters_do_not_depend_on_the_arena_orientation() -> None
 def test_fitted_hyperparameters_are_rotation_invariant_below_the_pool_limit() -> None:
     """With fewer pooled cells than ``max_fit_points`` the finest pooling is used and a
     90-degree rotation of the data changes the fit only by rounding."""
-    data = generate(300, 3, paper_mission())
+    data = generate(200, 3, paper_mission())
     hypers = []
     for quarter_turns in (0, 1, 2):
         x, y = _rotate(data.x, data.y, quarter_turns)
