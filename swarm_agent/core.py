@@ -20,6 +20,7 @@ from swarm_agent.algorithms import registry
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import AgentSettings, Arena, MissionFile
+from swarm_agent.epuck import MAX_WHEEL_SPEED_MPS, wheel_speeds_mps
 from swarm_agent.exchange import Gap, PeerExchange
 from swarm_agent.geofence import Geofence
 from swarm_agent.history import ObsArchive, PlanHistory
@@ -37,6 +38,9 @@ from swarm_agent.protocol import (
 from swarm_agent.signal import SignalPipeline
 
 HOLD_AFTER_NULL_MOVE_S = 1.0
+DRIVE_MEMORY_S = 0.2
+"""How long a wheel speed stays in the samples heard after it: the smoothing window
+(3 packets at 50 Hz), the command's way to the wheels (2 ticks) and a margin."""
 MAX_WAIT_S = 10.0
 
 
@@ -150,7 +154,11 @@ class AgentCore:
         self._last_sample_t = -math.inf
         self._last_mic_t = -math.inf
         self._sample_period = 1.0 / settings.sample_rate_hz
-        self._batch: tuple[list[float], list[float], list[float], list[float]] = ([], [], [], [])
+        # t, x, y, spl and drive of the samples not yet sent
+        self._batch: tuple[list[float], ...] = ([], [], [], [], [])
+        self._drive = 0.0  # the wheels' recent speed (0..1 of the limit), for each sample
+        self._drive_at = -math.inf  # when ``_drive`` was set
+        self._drove_at = -math.inf  # the last step the wheels turned
         self._unsent_own: list[Samples] = []
         self._obs_seq = 0
         self._last_flush = -math.inf
@@ -219,7 +227,9 @@ class AgentCore:
             return
         assert self.pose is not None
         self._last_sample_t = now
-        for column, value in zip(self._batch, (now, self.pose.x, self.pose.y, spl), strict=True):
+        drive = self._drive if now - self._drove_at <= DRIVE_MEMORY_S else 0.0
+        values = (now, self.pose.x, self.pose.y, spl, drive)
+        for column, value in zip(self._batch, values, strict=True):
             column.append(value)
         self.stats.samples += 1
 
@@ -343,18 +353,32 @@ class AgentCore:
                 activity = "planning"
                 wants_decision = True
         self._activity = activity
+        self._note_drive(now, v, omega)
         obs = self._flush(now, force=wants_decision)
         plan = self._maybe_plan(now, force=wants_decision)
         return StepOutput(v, omega, activity, obs, plan, wants_decision)
 
+    def _note_drive(self, now: float, v: float, omega: float) -> None:
+        """Remember how fast the wheels turn: the samples heard in the next
+        ``DRIVE_MEMORY_S`` carry the fastest speed of that time."""
+        left, right = wheel_speeds_mps(v, omega)
+        fraction = min(max(abs(left), abs(right)) / MAX_WHEEL_SPEED_MPS, 1.0)
+        if fraction <= 0.0:
+            return
+        if fraction >= self._drive or now - self._drive_at > DRIVE_MEMORY_S:
+            self._drive, self._drive_at = fraction, now
+        self._drove_at = now
+
     def _flush(self, now: float, *, force: bool) -> ObsBatch | None:
         if not self._batch[0] or (not force and now - self._last_flush < self.settings.obs_flush_s):
             return None
-        t, x, y, spl = self._batch
-        batch = ObsBatch(robot=self.robot_id, seq=self._obs_seq, stamp=now, t=t, x=x, y=y, spl=spl)
+        t, x, y, spl, drive = self._batch
+        batch = ObsBatch(
+            robot=self.robot_id, seq=self._obs_seq, stamp=now, t=t, x=x, y=y, spl=spl, drive=drive
+        )
         self._unsent_own.append(Samples.from_obs(batch))
         self.archive.add(batch)
-        self._batch = ([], [], [], [])
+        self._batch = ([], [], [], [], [])
         self._obs_seq += 1
         self._last_flush = now
         self.stats.obs_batches_sent += 1

@@ -115,7 +115,10 @@ class ObsBatch(Message, frozen=True, kw_only=True):
     """Filtered signal samples taken along one robot's trajectory since its last batch.
 
     ``seq`` counts batches per robot from 0, so receivers can detect gaps; ``stamp`` is
-    the mission time at which the batch was sent.
+    the mission time at which the batch was sent. ``drive`` is, per sample, how fast the
+    robot's wheels were turning while the sample was heard (the faster wheel over the
+    firmware limit, 0 = standing still): motor noise grows with it. Empty from senders
+    older than it (their samples count as heard standing still).
     """
 
     robot: RobotId
@@ -125,10 +128,15 @@ class ObsBatch(Message, frozen=True, kw_only=True):
     x: list[float]
     y: list[float]
     spl: list[float]
+    drive: list[float] = []
 
     def __post_init__(self) -> None:
         if not len(self.t) == len(self.x) == len(self.y) == len(self.spl):
             raise ValueError("obs columns differ in length")
+        if self.drive and (
+            len(self.drive) != len(self.t) or not all(0.0 <= d <= 1.0 for d in self.drive)
+        ):
+            raise ValueError("obs drive must be empty or one value in 0..1 per sample")
         if not math.isfinite(self.stamp) or not all(
             math.isfinite(value)
             for column in (self.t, self.x, self.y, self.spl)

@@ -235,6 +235,8 @@ def valid_messages(draw: st.DrawFn) -> Message:
         n = min(len(fields[c]) for c in ("t", "x", "y", "spl"))
         for column in ("t", "x", "y", "spl"):
             fields[column] = fields[column][:n]
+        drive = st.lists(st.floats(0.0, 1.0), min_size=n, max_size=n)
+        fields["drive"] = draw(st.just([]) | drive)
     if message_type is Belief:
         fields["nx"], fields["ny"] = draw(st.integers(2, 4)), draw(st.integers(2, 4))
         size = fields["nx"] * fields["ny"]

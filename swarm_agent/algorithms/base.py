@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import msgspec
@@ -91,7 +91,9 @@ def _column(values: ArrayLike) -> FloatArray:
 
 @dataclass(frozen=True, eq=False)
 class Samples:
-    """Filtered signal samples taken along a trajectory: time (s), position (m), SPL (dB).
+    """Filtered signal samples taken along a trajectory: time (s), position (m), SPL (dB),
+    and ``drive``: how fast the wheels turned while each was heard (0..1 of the firmware
+    limit; zeros when the sender did not say).
 
     Columns are read-only float64 arrays of equal length, in the order they were taken.
     """
@@ -100,11 +102,14 @@ class Samples:
     x: FloatArray
     y: FloatArray
     spl: FloatArray
+    drive: FloatArray = field(default_factory=lambda: np.empty(0))
 
     def __post_init__(self) -> None:
-        for name in ("t", "x", "y", "spl"):
+        if len(self.drive) == 0:  # not told: heard standing still
+            object.__setattr__(self, "drive", np.zeros(len(np.atleast_1d(self.t))))
+        for name in ("t", "x", "y", "spl", "drive"):
             object.__setattr__(self, name, _column(getattr(self, name)))
-        if not len(self.t) == len(self.x) == len(self.y) == len(self.spl):
+        if not len(self.t) == len(self.x) == len(self.y) == len(self.spl) == len(self.drive):
             raise ValueError("sample columns differ in length")
 
     def __len__(self) -> int:
@@ -122,6 +127,7 @@ class Samples:
             x=np.asarray(batch.x, dtype=np.float64),
             y=np.asarray(batch.y, dtype=np.float64),
             spl=np.asarray(batch.spl, dtype=np.float64),
+            drive=np.asarray(batch.drive, dtype=np.float64),
         )
 
     @classmethod
@@ -135,6 +141,7 @@ class Samples:
             x=np.concatenate([p.x for p in parts]),
             y=np.concatenate([p.y for p in parts]),
             spl=np.concatenate([p.spl for p in parts]),
+            drive=np.concatenate([p.drive for p in parts]),
         )
 
 

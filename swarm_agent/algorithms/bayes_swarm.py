@@ -133,11 +133,15 @@ class BayesSwarm(SearchAlgorithm):
         x, y, spl = samples.x[finite], samples.y[finite], samples.spl[finite]
         if len(x) == 0:
             return
-        self.belief.add(x, y, spl)
+        self._believe(x, y, spl, samples.drive[finite])
         self.coverage.stamp(x, y)
         self.last_position[robot] = (float(x[-1]), float(y[-1]))
         self.level_sum[robot] = self.level_sum.get(robot, 0.0) + float(np.sum(spl))
         self.count[robot] = self.count.get(robot, 0) + len(x)
+
+    def _believe(self, x: FloatArray, y: FloatArray, spl: FloatArray, drive: FloatArray) -> None:
+        """Put samples into the belief; the paper's planners take every one alike."""
+        self.belief.add(x, y, spl)
 
     def forget(self, robot: int) -> None:
         super().forget(robot)

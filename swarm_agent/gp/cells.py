@@ -120,3 +120,14 @@ class CellStore:
         np.add.at(total, inverse, self._sum[slots])
         np.add.at(total_sq, inverse, self._sum_sq[slots])
         return sum_xy / count[:, None], count, total, total_sq
+
+    def means_at(self, x: FloatArray, y: FloatArray) -> FloatArray:
+        """The mean value of the cell each point falls in; NaN where a cell is empty."""
+        ix = np.clip(((x - self.arena.x_min) / self.cell_m).astype(np.int64), 0, self.nx - 1)
+        iy = np.clip(((y - self.arena.y_min) / self.cell_m).astype(np.int64), 0, self.ny - 1)
+        slots = self._index[ix * self.ny + iy]
+        out = np.full(len(slots), np.nan)
+        held = slots >= 0
+        out[held] = self._sum[slots[held]] / self._count[slots[held]]
+        return out
+

@@ -1,0 +1,23 @@
+"""Samples say how fast the wheels turned while they were heard (``ObsBatch.drive``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sim.engine import InProcessMission
+from swarm_agent.config import load_mission, replace
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_samples_heard_driving_and_standing_still_say_so_and_peers_hold_the_same() -> None:
+    paper = load_mission(ROOT / "examples" / "paper.toml")
+    mission = replace(paper, source=replace(paper.source, noise="lab-like"))
+    engine = InProcessMission(mission, mission.case("C1"), robots=4, seed=2, algorithm="bs-r")
+    assert engine.run() == "found"
+    own = engine.cores[0].archive.batches[0]
+    drive = [d for batch in own.values() for d in batch.drive]
+    assert all(len(b.drive) == len(b.t) for b in own.values())
+    assert sum(d == 0.0 for d in drive) >= 10  # the start, and listening at each arrival
+    assert sum(d > 0.5 for d in drive) >= 10  # legs at nominal speed (0.12 of 0.14 m/s)
+    assert engine.cores[1].archive.batches[0] == own

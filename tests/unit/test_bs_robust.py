@@ -1,0 +1,108 @@
+"""BS-R: samples carry how fast the wheels turned, and the planner uses it."""
+
+from __future__ import annotations
+
+import msgspec
+import numpy as np
+import pytest
+from helpers import algorithm_context, obs_fields
+
+from swarm_agent.algorithms import registry
+from swarm_agent.algorithms.base import Samples
+from swarm_agent.algorithms.bs_robust import BayesSwarmRobust, DriveBias
+from swarm_agent.config import Arena
+from swarm_agent.protocol import ObsBatch
+
+
+def _planner(**params: float) -> BayesSwarmRobust:
+    algorithm = registry.create("bs-r", algorithm_context(0, 7), params or None)
+    assert isinstance(algorithm, BayesSwarmRobust)
+    return algorithm
+
+
+def _samples(n: int, *, level: float, drive: float, x0: float = -0.5) -> Samples:
+    x = np.linspace(x0, x0 + 0.3, n)
+    return Samples(
+        t=np.arange(n) * 0.1,
+        x=x,
+        y=np.zeros(n),
+        spl=np.full(n, level) + 0.01 * np.arange(n),
+        drive=np.full(n, drive),
+    )
+
+
+def test_obs_drive_is_empty_or_one_fraction_per_sample() -> None:
+    fields = obs_fields()
+    n = len(fields["t"])
+    assert ObsBatch(**fields).drive == []
+    assert ObsBatch(**fields, drive=[0.5] * n).drive == [0.5] * n
+    with pytest.raises(ValueError, match="drive"):
+        ObsBatch(**fields, drive=[0.5] * (n + 1))
+    with pytest.raises(ValueError, match="drive"):
+        ObsBatch(**fields, drive=[1.5] * n)
+    wire = msgspec.msgpack.encode(ObsBatch(**fields))
+    assert msgspec.msgpack.decode(wire, type=ObsBatch).drive == []  # old senders
+
+
+def test_samples_without_drive_count_as_heard_standing_still() -> None:
+    samples = Samples(t=[0.0, 1.0], x=[0.0, 0.1], y=[0.0, 0.0], spl=[40.0, 41.0])
+    assert samples.drive.tolist() == [0.0, 0.0]
+    obs = ObsBatch(**obs_fields())
+    assert np.all(Samples.from_obs(obs).drive == 0.0)
+    both = Samples.concatenate([samples, _samples(3, level=50.0, drive=0.8)])
+    assert both.drive.tolist() == [0.0, 0.0, 0.8, 0.8, 0.8]
+
+
+def test_drive_bias_compares_driving_with_standing_still_in_the_same_cell() -> None:
+    bias = DriveBias(Arena(), pairs=5)
+    still = _samples(10, level=44.0, drive=0.0)
+    bias.add(still.x, still.y, still.spl, np.zeros(10, dtype=bool))
+    assert bias.bias_db is None
+    louder = _samples(10, level=50.0, drive=0.8)
+    bias.add(louder.x, louder.y, louder.spl, np.ones(10, dtype=bool))
+    assert bias.bias_db == pytest.approx(6.0, abs=0.1)
+    elsewhere = _samples(10, level=90.0, drive=0.8, x0=0.5)  # no still samples there
+    bias.add(elsewhere.x, elsewhere.y, elsewhere.spl, np.ones(10, dtype=bool))
+    assert bias.bias_db == pytest.approx(6.0, abs=0.1)
+
+
+def test_samples_heard_driving_stay_out_while_driving_is_louder() -> None:
+    planner = _planner(bias_pairs=5)
+    planner.tell(0, _samples(10, level=44.0, drive=0.0))
+    planner.tell(0, _samples(10, level=50.0, drive=0.8))
+    assert planner.belief.samples == 10
+    assert not planner.driving_counts
+
+
+def test_every_sample_counts_once_driving_is_shown_not_to_matter() -> None:
+    planner = _planner(bias_pairs=15)
+    planner.tell(0, _samples(10, level=44.0, drive=0.0))
+    planner.tell(0, _samples(10, level=44.0, drive=0.8))  # held: 10 pairs of 15
+    assert planner.belief.samples == 10
+    planner.tell(0, _samples(10, level=44.0, drive=0.8))
+    assert planner.driving_counts
+    assert planner.belief.samples == 30  # the held ones too
+
+
+def test_the_robot_listens_standing_still_at_each_arrival() -> None:
+    planner = _planner(listen_s=0.45, min_samples=0)
+    for robot in range(4):
+        planner.tell(robot, _samples(12, level=44.0 + robot, drive=0.0, x0=-0.5 + 0.1 * robot))
+    t = 10.0
+    first = planner.ask((0.0, 0.0), t)
+    assert first.wait_s is None  # the first move: the start was spent standing still
+    arrived = (0.2, 0.1)
+    listen = planner.ask(arrived, t + 4.0)
+    assert listen.waypoint == arrived and listen.wait_s == 0.45
+    move = planner.ask(arrived, t + 4.5)
+    assert move.wait_s is None and move.waypoint != arrived
+
+
+def test_bs_r_listens_only_while_driving_may_matter() -> None:
+    planner = _planner(listen_s=0.45, min_samples=0, bias_pairs=5)
+    for robot in range(4):
+        planner.tell(robot, _samples(12, level=44.0 + robot, drive=0.0, x0=-0.5 + 0.1 * robot))
+    planner.tell(0, _samples(12, level=44.0, drive=0.8, x0=-0.5))
+    assert planner.driving_counts
+    planner.ask((0.0, 0.0), 10.0)
+    assert planner.ask((0.2, 0.1), 14.0).wait_s is None
