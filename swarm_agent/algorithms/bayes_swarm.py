@@ -47,7 +47,9 @@ from swarm_agent.algorithms.base import (
     SearchAlgorithm,
 )
 from swarm_agent.algorithms.coverage import CoverageGrid, inside_arena
-from swarm_agent.gp import Belief, FieldBelief
+from swarm_agent.config import Arena
+from swarm_agent.gp import Belief, FieldBelief, HyperBounds
+from swarm_agent.gp.hyper import Prior
 
 Fraction = Annotated[float, msgspec.Meta(ge=0, le=1)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0)]
@@ -75,6 +77,19 @@ class BayesSwarmParams(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     fit_points: Annotated[int, msgspec.Meta(ge=16, le=2000)] = 80  # see docs/algorithms.md
     explore_alpha: Fraction = 0.1
     explore_epsilon_m: NonNegative = 0.1
+
+
+PAPER_HALF_WIDTH_M = 1.0
+"""Half the side of the paper's arena, the size the belief's defaults were chosen for."""
+
+
+def arena_scale(arena: Arena) -> float:
+    """How many times the paper's arena this one is (its larger half side over 1 m, at
+    least 1). Length-scale bounds and prior, belief cells and the candidate grid grow
+    with it, so a 10 m arena is planned like the paper's 2 m one, only larger; the
+    paper's arena and smaller ones keep the defaults exactly."""
+    half = max(arena.x_max - arena.x_min, arena.y_max - arena.y_min) / 2.0
+    return max(1.0, half / PAPER_HALF_WIDTH_M)
 
 
 def _no_penalty(points: FloatArray) -> FloatArray:
@@ -105,9 +120,10 @@ class BayesSwarm(SearchAlgorithm):
         super().__init__(context, params)
         self.settings: BayesSwarmParams = self.params
         arena = context.arena
+        self.scale = arena_scale(arena)
         self.coverage = CoverageGrid(
             arena,
-            self.settings.grid_step_m,
+            self.settings.grid_step_m * self.scale,
             self.settings.exclusion_fraction * context.success_radius_m,
         )
         self.belief = self._make_belief()
@@ -119,8 +135,12 @@ class BayesSwarm(SearchAlgorithm):
         self.expected_source: Point | None = None
 
     def _make_belief(self) -> Belief:
+        f = self.scale
         return FieldBelief(
             self.context.arena,
+            cell_m=0.02 * f,
+            bounds=HyperBounds(lengthscale=(0.2 * f, 3.0 * f)),
+            prior=Prior(lengthscale=(0.6 * f, 0.75)),
             fixed_points=self.coverage.points,
             refit_growth=self.settings.refit_growth,
             max_fit_points=self.settings.fit_points,

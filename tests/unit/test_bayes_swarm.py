@@ -4,6 +4,7 @@ and the coverage map (DESIGN section 7)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from collections.abc import Iterator
 
 import numpy as np
@@ -15,9 +16,10 @@ from sim.bench.data import DecisionData, generate, paper_mission
 from sim.source import point_source_spl
 from swarm_agent.algorithms import acquisition, registry
 from swarm_agent.algorithms.base import Point, Proposal, Samples, SearchAlgorithm
-from swarm_agent.algorithms.bayes_swarm import BayesSwarm, BayesSwarmParams, _Frame
+from swarm_agent.algorithms.bayes_swarm import BayesSwarm, BayesSwarmParams, _Frame, arena_scale
 from swarm_agent.algorithms.coverage import CoverageGrid
 from swarm_agent.config import Arena
+from swarm_agent.gp import FieldBelief
 
 FloatArray = np.ndarray
 ARENA = Arena()
@@ -706,3 +708,24 @@ def test_registry_accepts_valid_params() -> None:
     )
     assert isinstance(algorithm, BayesSwarm)
     assert algorithm.settings == BayesSwarmParams(rays=36, alpha_start=0.2, beta=2.0)
+
+
+# -- 9. the arena's size ---------------------------------------------------------------------
+
+
+def test_the_belief_scales_with_the_arena_and_keeps_the_papers_defaults() -> None:
+    paper = _planner("bs-p")
+    assert arena_scale(Arena()) == 1.0
+    assert arena_scale(Arena(x_min=-0.5, x_max=0.5, y_min=-0.5, y_max=0.5)) == 1.0
+    assert isinstance(paper.belief, FieldBelief)
+    assert paper.belief.bounds.lengthscale == (0.2, 3.0)
+    assert paper.coverage.step == pytest.approx(0.05)
+    big_arena = Arena(x_min=-5.0, x_max=5.0, y_min=-5.0, y_max=5.0)
+    context = replace(algorithm_context(0, 7), arena=big_arena)
+    big = registry.create("bs-p", context)
+    assert isinstance(big, BayesSwarm) and isinstance(big.belief, FieldBelief)
+    assert arena_scale(big_arena) == 5.0
+    assert big.belief.bounds.lengthscale == pytest.approx((1.0, 15.0))
+    assert big.belief.prior.lengthscale[0] == pytest.approx(3.0)
+    assert big.belief.cells.cell_m == pytest.approx(0.1)
+    assert big.coverage.step == pytest.approx(0.25)
