@@ -149,4 +149,3 @@ def fit_hyperparameters(
     if best is None:
         return bounds.clip(start)
     return bounds.clip(Hyperparameters.from_log(best[1]))
-

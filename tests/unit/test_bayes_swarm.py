@@ -4,8 +4,8 @@ and the coverage map (DESIGN section 7)."""
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from collections.abc import Iterator
+from dataclasses import replace
 
 import numpy as np
 import pytest
