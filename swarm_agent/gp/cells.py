@@ -130,4 +130,3 @@ class CellStore:
         held = slots >= 0
         out[held] = self._sum[slots[held]] / self._count[slots[held]]
         return out
-
