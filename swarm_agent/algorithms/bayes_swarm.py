@@ -260,13 +260,18 @@ class BayesSwarm(SearchAlgorithm):
             log_gamma=self.log_penalty(self._peer_points(), grid_mean),
             alpha=self.alpha(t),
             prior_std=max(self.belief.prior_std_db, 1e-9),
-            reach=self.context.max_step_m,
+            reach=self.reach,
         )
         waypoint = self._best_point(frame)
         if self.explore_trigger and math.dist(waypoint, here) < self.settings.explore_epsilon_m:
             waypoint = self._best_point(replace(frame, alpha=self.settings.explore_alpha))
         self.moved = True
         return Proposal(waypoint=self.clip(*waypoint), expected_source=expected)
+
+    @property
+    def reach(self) -> float:
+        """How far the next waypoint may be: ``context.max_step_m`` (V*T)."""
+        return self.context.max_step_m
 
     def belief_map(self, nx: int, ny: int) -> BeliefMap | None:
         if not self.moved:

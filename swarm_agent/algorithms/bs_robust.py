@@ -17,7 +17,8 @@ and uses that:
   the wheels' limit) go into the belief; once driving is shown not to matter, every
   sample does, the held ones too;
 - at each arrival the robot listens standing still for ``listen_s`` before it plans the
-  next leg, so every leg ends in samples the motors did not touch.
+  next leg, so every leg ends in samples the motors did not touch; legs are ``leg_s``
+  long at the nominal speed (8 s, twice the paper's V*T), so there are fewer stops.
 
 Everything else is BS-P's.
 """
@@ -30,7 +31,7 @@ from typing import Annotated, ClassVar
 import msgspec
 import numpy as np
 
-from swarm_agent.algorithms.base import FloatArray, Point, Proposal
+from swarm_agent.algorithms.base import AlgorithmContext, FloatArray, Point, Proposal
 from swarm_agent.algorithms.bayes_swarm import BayesSwarmP, BayesSwarmParams
 from swarm_agent.config import Arena
 from swarm_agent.gp.cells import CellStore
@@ -43,12 +44,16 @@ LISTENED_WITHIN_M = 0.05
 
 
 class RobustParams(BayesSwarmParams, forbid_unknown_fields=True, frozen=True):
-    """``[algorithms.bs-r]``: BS-P's settings and two of its own."""
+    """``[algorithms.bs-r]``: BS-P's settings and its own."""
 
     listen_s: NonNegative = 0.45
+    leg_s: Annotated[float, msgspec.Meta(gt=0)] = 8.0
     still_below: Fraction = 0.05
     bias_tolerance_db: NonNegative = 1.5
-    bias_pairs: Annotated[int, msgspec.Meta(ge=1)] = 40
+    bias_pairs: Annotated[int, msgspec.Meta(ge=1)] = 20
+    decoy_radius_m: NonNegative = 0.5
+    decoy_peak_db: NonNegative = 3.0
+    decoy_visits: Annotated[int, msgspec.Meta(ge=1)] = 2
 
 
 class DriveBias:
@@ -85,13 +90,17 @@ class BayesSwarmRobust(BayesSwarmP):
     name: ClassVar[str] = "bs-r"
     Params: ClassVar[type[msgspec.Struct]] = RobustParams
 
-    def __init__(self, context, params=None) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, context: AlgorithmContext, params: msgspec.Struct | None = None) -> None:
         super().__init__(context, params)
         self.robust: RobustParams = self.params
         self.bias = DriveBias(context.arena, pairs=self.robust.bias_pairs)
         # samples heard driving, until the data say whether they count
         self._held: list[tuple[FloatArray, FloatArray, FloatArray]] = []
         self._listened_at: Point | None = None
+        self._decoys = np.zeros(len(self.coverage.points), dtype=bool)
+        self._expected_index: int | None = None
+        self._visited_peaks: list[FloatArray] = []
+        self.decoys: list[Point] = []  # where decoys were found, for reports and tests
 
     def _believe(self, x: FloatArray, y: FloatArray, spl: FloatArray, drive: FloatArray) -> None:
         moving = drive > self.robust.still_below
@@ -111,6 +120,51 @@ class BayesSwarmRobust(BayesSwarmP):
         """True once the data show that driving does not bias what the robots hear."""
         bias = self.bias.bias_db
         return bias is not None and bias <= self.robust.bias_tolerance_db
+
+    def _expected_source(self, grid_mean: FloatArray) -> Point:
+        """The argmax over the open arena minus every decoy: a peak of the belief that a
+        robot reached without ending the mission (a reflection, a second, weaker source).
+        The paper's exclusion of visited places removes only the success radius around
+        it, and the swarm then circles the peak's loud neighbourhood cell by cell."""
+        self._note_decoy(grid_mean)
+        open_points = self.coverage.open_mask(self.context.margin_m) & ~self._decoys
+        if not np.any(open_points):
+            return super()._expected_source(grid_mean)
+        index = int(np.argmax(np.where(open_points, grid_mean, -np.inf)))
+        self._expected_index = index
+        x, y = self.coverage.points[index]
+        return float(x), float(y)
+
+    def _note_decoy(self, grid_mean: FloatArray) -> None:
+        """The last expected source is visited and was a peak of the belief. The
+        ``decoy_visits``-th such visited peak within ``decoy_radius_m`` of the others marks
+        a decoy around their centre: a swarm that reached a peak and found nothing circles
+        it, while a peak only slightly off the true source is followed by the source."""
+        last = self._expected_index
+        if last is None or not self.coverage.visited.ravel()[last]:
+            return
+        self._expected_index = None
+        if grid_mean[last] < float(np.median(grid_mean)) + self.robust.decoy_peak_db:
+            return  # the argmax of a flat belief, not a peak
+        radius = self.robust.decoy_radius_m * self.scale
+        point = self.coverage.points[last]
+        near = [p for p in self._visited_peaks if np.hypot(*(p - point)) <= radius]
+        self._visited_peaks = [*near, point]
+        if len(self._visited_peaks) < self.robust.decoy_visits:
+            return
+        centre = np.mean(self._visited_peaks, axis=0)
+        self._visited_peaks = []
+        self._decoys |= np.sum((self.coverage.points - centre) ** 2, axis=1) <= radius**2
+        self.decoys.append((float(centre[0]), float(centre[1])))
+
+    @property
+    def reach(self) -> float:
+        """Legs of ``leg_s`` at the nominal speed, not the agent's V*T: every leg ends
+        in a stop to listen, and fewer, longer legs waste less of the mission on them.
+        Once driving is shown not to matter there are no stops: BS-P's V*T."""
+        if self.driving_counts:
+            return self.context.max_step_m
+        return self.context.nominal_speed_mps * self.robust.leg_s
 
     def ask(self, position: Point, t: float) -> Proposal:
         here = (float(position[0]), float(position[1]))

@@ -106,3 +106,37 @@ def test_bs_r_listens_only_while_driving_may_matter() -> None:
     assert planner.driving_counts
     planner.ask((0.0, 0.0), 10.0)
     assert planner.ask((0.2, 0.1), 14.0).wait_s is None
+
+
+def _peak_grid(planner: BayesSwarmRobust, peak: tuple[float, float]) -> np.ndarray:
+    """A belief mean on the coverage grid with one sharp peak at ``peak``."""
+    points = planner.coverage.points
+    distance = np.hypot(points[:, 0] - peak[0], points[:, 1] - peak[1])
+    return 45.0 - 20.0 * np.log10(np.maximum(distance, 0.01))
+
+
+def test_a_peak_reached_twice_without_the_source_becomes_a_decoy() -> None:
+    planner = _planner(decoy_radius_m=0.5, decoy_visits=2)
+    reflection = (0.3, -0.6)
+    grid_mean = _peak_grid(planner, reflection)
+    first = planner._expected_source(grid_mean)
+    assert first == pytest.approx(reflection, abs=0.03)
+    planner.coverage.stamp(np.array([first[0]]), np.array([first[1]]))  # a robot was there
+    second = planner._expected_source(grid_mean)  # the next cell of the same peak
+    assert np.hypot(second[0] - 0.3, second[1] + 0.6) < 0.3
+    assert planner.decoys == []
+    planner.coverage.stamp(np.array([second[0]]), np.array([second[1]]))
+    third = planner._expected_source(grid_mean)
+    [decoy] = planner.decoys
+    assert np.hypot(decoy[0] - 0.3, decoy[1] + 0.6) < 0.1
+    assert np.hypot(third[0] - decoy[0], third[1] - decoy[1]) > 0.5  # the argmax left it
+
+
+def test_a_flat_belief_marks_no_decoy() -> None:
+    planner = _planner(decoy_visits=1)
+    flat = np.full(len(planner.coverage.points), 44.0)
+    flat[7] = 44.5
+    first = planner._expected_source(flat)
+    planner.coverage.stamp(np.array([first[0]]), np.array([first[1]]))
+    planner._expected_source(flat)
+    assert planner.decoys == []
