@@ -127,9 +127,24 @@ def run_decisions(
         started = clock()
         _tell(planner, decision.batches)
         _plan(planner, decision.plans)
-        planner.ask(decision.position, decision.t)
+        _ask_for_a_move(planner, decision.position, decision.t)
         seconds[k] = clock() - started
     return seconds
+
+
+MAX_HOLDS = 3
+
+
+def _ask_for_a_move(planner: SearchAlgorithm, position: Point, t: float) -> None:
+    """Ask as the runtime does until the planner proposes a move: a planner that first
+    holds (``bs-r`` listens at each arrival) is timed for the hold's answer and the
+    move's, not for the hold's answer alone."""
+    proposal = planner.ask(position, t)
+    for _ in range(MAX_HOLDS):
+        if proposal.wait_s is None:
+            return
+        t += proposal.wait_s
+        proposal = planner.ask(position, t)
 
 
 def _batches(data: DecisionData, start: int, end: int) -> list[tuple[int, Samples]]:
