@@ -318,7 +318,15 @@ def test_a_broken_plugin_is_logged_and_named_when_requested(
     _with_extra_entry_points(monkeypatch, broken, not_an_algorithm)
     with caplog.at_level(logging.WARNING, logger=registry.__name__):
         found = registry.available()
-    assert set(found) == {"bayes-swarm", "bs-p", "lawnmower", "naive-gp", "pso", "random-walk"}
+    assert set(found) == {
+        "bayes-swarm",
+        "bs-p",
+        "bs-r",
+        "lawnmower",
+        "naive-gp",
+        "pso",
+        "random-walk",
+    }
     assert "broken" in caplog.text
     assert "not-one" in caplog.text
     with pytest.raises(ConfigError) as caught:
