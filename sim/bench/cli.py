@@ -22,7 +22,7 @@ from swarm_agent.algorithms import registry
 from swarm_agent.errors import ConfigError, SwarmSearchError, UnknownAlgorithmError
 
 DEFAULT_N = "250,1000,2000,8000,32000"
-DEFAULT_PLANNERS = f"bs-p,bayes-swarm,{NAIVE}"
+DEFAULT_PLANNERS = f"bs-r,bs-p,bayes-swarm,{NAIVE}"
 DEFAULT_OUT = Path("bench-results") / "decision.json"
 
 
