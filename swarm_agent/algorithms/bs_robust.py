@@ -18,7 +18,9 @@ and uses that:
   sample does, the held ones too;
 - at each arrival the robot listens standing still for ``listen_s`` before it plans the
   next leg, so every leg ends in samples the motors did not touch; legs are ``leg_s``
-  long at the nominal speed (8 s, twice the paper's V*T), so there are fewer stops.
+  long at the nominal speed (8 s, twice the paper's V*T), so there are fewer stops;
+- a peak of the belief reached ``decoy_visits`` times without the mission ending is a
+  decoy (a reflection, a weaker second source): the argmax leaves it out.
 
 Everything else is BS-P's.
 """
@@ -41,6 +43,10 @@ NonNegative = Annotated[float, msgspec.Meta(ge=0)]
 
 LISTENED_WITHIN_M = 0.05
 """A robot this close to where it last listened does not listen again before moving."""
+
+MAX_HELD_SAMPLES = 100_000
+"""Samples heard driving kept for the case that driving proves harmless; beyond this the
+oldest go (the belief's memory is bounded, and so is this)."""
 
 
 class RobustParams(BayesSwarmParams, forbid_unknown_fields=True, frozen=True):
@@ -96,6 +102,7 @@ class BayesSwarmRobust(BayesSwarmP):
         self.bias = DriveBias(context.arena, pairs=self.robust.bias_pairs)
         # samples heard driving, until the data say whether they count
         self._held: list[tuple[FloatArray, FloatArray, FloatArray]] = []
+        self._held_count = 0
         self._listened_at: Point | None = None
         self._decoys = np.zeros(len(self.coverage.points), dtype=bool)
         self._expected_index: int | None = None
@@ -107,6 +114,9 @@ class BayesSwarmRobust(BayesSwarmP):
         self.bias.add(x, y, spl, moving)
         if np.any(moving):
             self._held.append((x[moving], y[moving], spl[moving]))
+            self._held_count += int(np.sum(moving))
+            while self._held_count > MAX_HELD_SAMPLES:
+                self._held_count -= len(self._held.pop(0)[0])
         if np.any(~moving):
             self.belief.add(x[~moving], y[~moving], spl[~moving])
         bias = self.bias.bias_db
@@ -114,6 +124,7 @@ class BayesSwarmRobust(BayesSwarmP):
             for held in self._held:
                 self.belief.add(*held)
             self._held.clear()
+            self._held_count = 0
 
     @property
     def driving_counts(self) -> bool:

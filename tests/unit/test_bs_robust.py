@@ -140,3 +140,11 @@ def test_a_flat_belief_marks_no_decoy() -> None:
     planner.coverage.stamp(np.array([first[0]]), np.array([first[1]]))
     planner._expected_source(flat)
     assert planner.decoys == []
+
+
+def test_samples_heard_driving_are_held_within_a_bound(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("swarm_agent.algorithms.bs_robust.MAX_HELD_SAMPLES", 25)
+    planner = _planner(bias_pairs=10_000)  # never decides
+    for _ in range(5):
+        planner.tell(0, _samples(10, level=50.0, drive=0.8))
+    assert sum(len(held[0]) for held in planner._held) <= 25
