@@ -49,6 +49,7 @@ from swarm_agent.algorithms.base import (
 from swarm_agent.algorithms.coverage import CoverageGrid, inside_arena
 from swarm_agent.config import Arena
 from swarm_agent.gp import Belief, FieldBelief, HyperBounds
+from swarm_agent.gp.belief import CELL_M
 from swarm_agent.gp.hyper import Prior
 
 Fraction = Annotated[float, msgspec.Meta(ge=0, le=1)]
@@ -135,12 +136,13 @@ class BayesSwarm(SearchAlgorithm):
         self.expected_source: Point | None = None
 
     def _make_belief(self) -> Belief:
-        f = self.scale
+        f, bounds, prior = self.scale, HyperBounds(), Prior()
+        (low, high), (centre, spread) = bounds.lengthscale, prior.lengthscale
         return FieldBelief(
             self.context.arena,
-            cell_m=0.02 * f,
-            bounds=HyperBounds(lengthscale=(0.2 * f, 3.0 * f)),
-            prior=Prior(lengthscale=(0.6 * f, 0.75)),
+            cell_m=CELL_M * f,
+            bounds=replace(bounds, lengthscale=(low * f, high * f)),
+            prior=replace(prior, lengthscale=(centre * f, spread)),
             fixed_points=self.coverage.points,
             refit_growth=self.settings.refit_growth,
             max_fit_points=self.settings.fit_points,

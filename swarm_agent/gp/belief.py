@@ -54,6 +54,9 @@ class Belief(Protocol):
     def fixed_mean(self) -> FloatArray: ...
 
 
+CELL_M = 0.02
+"""Side of the cells samples are pooled into (m), for the paper's 2 m arena."""
+
 MIN_SCALE_DB = 1.0
 """Floor of the target scale: a near-flat start must not blow the noise up into dB."""
 
@@ -72,7 +75,7 @@ class FieldBelief:
         arena: Arena,
         *,
         fixed_points: FloatArray | None = None,
-        cell_m: float = 0.02,
+        cell_m: float = CELL_M,
         pool_factors: tuple[int, ...] = (2, 3, 4, 5, 6, 8, 10),
         max_fit_points: int = 80,
         refit_growth: float = 1.25,
