@@ -219,6 +219,10 @@ class BayesSwarm(SearchAlgorithm):
         x, y = self.coverage.points[index]
         return float(x), float(y)
 
+    def _before_argmax(self, grid_mean: FloatArray) -> None:
+        """Called by ``ask`` only (never by ``belief_map``: exporting the belief must not
+        change what the planner does); the paper's planners keep no state here."""
+
     def log_penalty(
         self, peers: FloatArray, grid_mean: FloatArray
     ) -> Callable[[FloatArray], FloatArray]:
@@ -254,6 +258,7 @@ class BayesSwarm(SearchAlgorithm):
             return Proposal(waypoint=here, wait_s=self.settings.wait_step_s)
         self.belief.update()
         grid_mean = self.belief.fixed_mean()
+        self._before_argmax(grid_mean)
         expected = self._expected_source(grid_mean)
         self.expected_source = expected
         frame = _Frame(

@@ -103,6 +103,8 @@ class BayesSwarmRobust(BayesSwarmP):
         # samples heard driving, until the data say whether they count
         self._held: list[tuple[FloatArray, FloatArray, FloatArray]] = []
         self._held_count = 0
+        # True once the data show driving does not bias what the robots hear
+        self.driving_counts = False
         self._listened_at: Point | None = None
         self._decoys = np.zeros(len(self.coverage.points), dtype=bool)
         self._expected_index: int | None = None
@@ -111,6 +113,9 @@ class BayesSwarmRobust(BayesSwarmP):
 
     def _believe(self, x: FloatArray, y: FloatArray, spl: FloatArray, drive: FloatArray) -> None:
         moving = drive > self.robust.still_below
+        if self.driving_counts:
+            self.belief.add(x, y, spl)
+            return
         self.bias.add(x, y, spl, moving)
         if np.any(moving):
             self._held.append((x[moving], y[moving], spl[moving]))
@@ -120,31 +125,35 @@ class BayesSwarmRobust(BayesSwarmP):
         if np.any(~moving):
             self.belief.add(x[~moving], y[~moving], spl[~moving])
         bias = self.bias.bias_db
-        if bias is not None and bias <= self.robust.bias_tolerance_db and self._held:
+        if bias is not None and abs(bias) <= self.robust.bias_tolerance_db:
+            self.driving_counts = True  # decided for the mission: no half-mixed belief
             for held in self._held:
                 self.belief.add(*held)
             self._held.clear()
             self._held_count = 0
 
-    @property
-    def driving_counts(self) -> bool:
-        """True once the data show that driving does not bias what the robots hear."""
-        bias = self.bias.bias_db
-        return bias is not None and bias <= self.robust.bias_tolerance_db
+    def _open_argmax(self, grid_mean: FloatArray) -> int | None:
+        """The argmax's grid index over the open arena minus every decoy (None when
+        nothing is left open)."""
+        open_points = self.coverage.open_mask(self.context.margin_m) & ~self._decoys
+        if not np.any(open_points):
+            return None
+        return int(np.argmax(np.where(open_points, grid_mean, -np.inf)))
 
     def _expected_source(self, grid_mean: FloatArray) -> Point:
         """The argmax over the open arena minus every decoy: a peak of the belief that a
         robot reached without ending the mission (a reflection, a second, weaker source).
         The paper's exclusion of visited places removes only the success radius around
         it, and the swarm then circles the peak's loud neighbourhood cell by cell."""
-        self._note_decoy(grid_mean)
-        open_points = self.coverage.open_mask(self.context.margin_m) & ~self._decoys
-        if not np.any(open_points):
+        index = self._open_argmax(grid_mean)
+        if index is None:
             return super()._expected_source(grid_mean)
-        index = int(np.argmax(np.where(open_points, grid_mean, -np.inf)))
-        self._expected_index = index
         x, y = self.coverage.points[index]
         return float(x), float(y)
+
+    def _before_argmax(self, grid_mean: FloatArray) -> None:
+        self._note_decoy(grid_mean)
+        self._expected_index = self._open_argmax(grid_mean)
 
     def _note_decoy(self, grid_mean: FloatArray) -> None:
         """The last expected source is visited and was a peak of the belief. The
@@ -154,7 +163,6 @@ class BayesSwarmRobust(BayesSwarmP):
         last = self._expected_index
         if last is None or not self.coverage.visited.ravel()[last]:
             return
-        self._expected_index = None
         if grid_mean[last] < float(np.median(grid_mean)) + self.robust.decoy_peak_db:
             return  # the argmax of a flat belief, not a peak
         radius = self.robust.decoy_radius_m * self.scale

@@ -115,18 +115,27 @@ def _peak_grid(planner: BayesSwarmRobust, peak: tuple[float, float]) -> np.ndarr
     return 45.0 - 20.0 * np.log10(np.maximum(distance, 0.01))
 
 
+def _argmax(planner: BayesSwarmRobust, grid_mean: np.ndarray) -> tuple[float, float]:
+    """The expected source as ``ask`` finds it (``belief_map`` skips the hook)."""
+    planner._before_argmax(grid_mean)
+    return planner._expected_source(grid_mean)
+
+
 def test_a_peak_reached_twice_without_the_source_becomes_a_decoy() -> None:
     planner = _planner(decoy_radius_m=0.5, decoy_visits=2)
     reflection = (0.3, -0.6)
     grid_mean = _peak_grid(planner, reflection)
-    first = planner._expected_source(grid_mean)
+    first = _argmax(planner, grid_mean)
     assert first == pytest.approx(reflection, abs=0.03)
     planner.coverage.stamp(np.array([first[0]]), np.array([first[1]]))  # a robot was there
-    second = planner._expected_source(grid_mean)  # the next cell of the same peak
+    second = _argmax(planner, grid_mean)  # the next cell of the same peak
     assert np.hypot(second[0] - 0.3, second[1] + 0.6) < 0.3
     assert planner.decoys == []
     planner.coverage.stamp(np.array([second[0]]), np.array([second[1]]))
-    third = planner._expected_source(grid_mean)
+    for _ in range(3):  # the belief exported, as belief_map does: no change
+        planner._expected_source(grid_mean)
+    assert planner.decoys == []
+    third = _argmax(planner, grid_mean)
     [decoy] = planner.decoys
     assert np.hypot(decoy[0] - 0.3, decoy[1] + 0.6) < 0.1
     assert np.hypot(third[0] - decoy[0], third[1] - decoy[1]) > 0.5  # the argmax left it
@@ -136,9 +145,9 @@ def test_a_flat_belief_marks_no_decoy() -> None:
     planner = _planner(decoy_visits=1)
     flat = np.full(len(planner.coverage.points), 44.0)
     flat[7] = 44.5
-    first = planner._expected_source(flat)
+    first = _argmax(planner, flat)
     planner.coverage.stamp(np.array([first[0]]), np.array([first[1]]))
-    planner._expected_source(flat)
+    _argmax(planner, flat)
     assert planner.decoys == []
 
 
