@@ -375,8 +375,39 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
         raise explain(error, source=source) from None
     _check_finite(mission, "", source)
     _check_source(mission.source, source)
+    _check_cases(mission, source)
     _check_faults(mission.mission.faults, source)
     return mission
+
+
+CASE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+"""A case name becomes part of run ids and folder names: letters, digits, '-', '_' and '.',
+not starting with a dot, at most 64 characters."""
+
+
+def _check_cases(mission: MissionFile, source: str | None) -> None:
+    """Case names that are safe as paths and unique, sources and starts in the arena."""
+    arena, seen = mission.arena, set()
+    for index, case in enumerate(mission.cases):
+        where = f"cases[{index}]"
+        if not CASE_NAME.fullmatch(case.name):
+            problem = (
+                f"{case.name!r}: use letters, digits, '-', '_' and '.' (at most 64, no leading dot)"
+            )
+            raise ConfigError(f"{where}.name", problem, source=source)
+        if case.name in seen:
+            raise ConfigError(f"{where}.name", f"{case.name!r} is used twice", source=source)
+        seen.add(case.name)
+        points = [("source", case.source)] + (
+            [] if case.start == "random" else [("start", case.start)]
+        )
+        for key, (x, y) in points:
+            if not (arena.x_min <= x <= arena.x_max and arena.y_min <= y <= arena.y_max):
+                problem = (
+                    f"({x}, {y}) is outside the arena "
+                    f"[{arena.x_min}, {arena.x_max}] x [{arena.y_min}, {arena.y_max}]"
+                )
+                raise ConfigError(f"{where}.{key}", problem, source=source)
 
 
 def _check_faults(faults: list[str], source: str | None) -> None:

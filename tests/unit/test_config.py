@@ -239,3 +239,39 @@ def test_a_resolved_mission_round_trips_and_takes_no_flag_it_holds(tmp_path: Pat
     path.write_text("not json")
     with pytest.raises(ConfigError, match=r"--mission: .* is not a resolved mission"):
         resolved_instead_of(path, {})
+
+
+# -- the cases: safe names, in the arena -------------------------------------------------------
+
+_CASE = '[[cases]]\nname = "{name}"\nstart = {start}\nsource = {source}\n'
+
+
+@pytest.mark.parametrize(
+    ("cases", "field", "word"),
+    [
+        ([("../../etc", "[0.0, 0.0]", "[0.5, 0.5]")], "cases[0].name", "letters"),
+        ([("a/b", "[0.0, 0.0]", "[0.5, 0.5]")], "cases[0].name", "letters"),
+        ([(".hidden", "[0.0, 0.0]", "[0.5, 0.5]")], "cases[0].name", "leading dot"),
+        ([("x" * 65, "[0.0, 0.0]", "[0.5, 0.5]")], "cases[0].name", "64"),
+        (
+            [("C1", "[0.0, 0.0]", "[0.5, 0.5]"), ("C1", "[0.1, 0.0]", "[0.5, 0.5]")],
+            "cases[1].name",
+            "twice",
+        ),
+        ([("C1", "[0.0, 0.0]", "[1.5, 0.5]")], "cases[0].source", "outside the arena"),
+        ([("C1", "[-2.0, 0.0]", "[0.5, 0.5]")], "cases[0].start", "outside the arena"),
+    ],
+)
+def test_case_names_are_safe_and_unique_and_cases_lie_in_the_arena(
+    tmp_path: Path, cases: list[tuple[str, str, str]], field: str, word: str
+) -> None:
+    text = "".join(_CASE.format(name=n, start=s, source=src) for n, s, src in cases)
+    error = _load_error(tmp_path, text)
+    assert error.field == field
+    assert word in error.problem
+
+
+def test_a_random_start_and_a_source_on_the_border_are_fine(tmp_path: Path) -> None:
+    text = _CASE.format(name="RW_1.b-c", start='"random"', source="[1.0, -1.0]")
+    mission = load_mission(_write(tmp_path, text))
+    assert mission.cases[0].name == "RW_1.b-c"
