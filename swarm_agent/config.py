@@ -376,8 +376,47 @@ def parse_mission(data: dict[str, Any], *, source: str | None = None) -> Mission
     _check_finite(mission, "", source)
     _check_source(mission.source, source)
     _check_cases(mission, source)
+    _check_world(mission, data, source)
     _check_faults(mission.mission.faults, source)
     return mission
+
+
+def _named(data: dict[str, Any], wanted: str, other: str) -> str:
+    """``wanted`` (a dotted key) if the file gives it, else ``other``: an error between two
+    keys names the one the file set."""
+    section, key = wanted.split(".", 1)
+    given = data.get(section)
+    return wanted if isinstance(given, dict) and key in given else other
+
+
+def _check_world(mission: MissionFile, data: dict[str, Any], source: str | None) -> None:
+    """Rules between sections that a mission cannot mean otherwise."""
+    arena, sim = mission.arena, mission.sim
+    radius = mission.mission.success_radius_m
+    smaller_side = min(arena.x_max - arena.x_min, arena.y_max - arena.y_min)
+    if radius >= smaller_side:
+        field = _named(data, "mission.success_radius_m", "arena")
+        if field == "arena":
+            problem = (
+                f"{smaller_side} m across: not wider than mission.success_radius_m ({radius} m)"
+            )
+        else:
+            problem = f"{radius} m is not smaller than the arena ({smaller_side} m across)"
+        raise ConfigError(field, problem, source=source)
+    if sim.mic_rate_hz > sim.rate_hz:
+        problem = f"{sim.mic_rate_hz} Hz is above sim.rate_hz ({sim.rate_hz} Hz)"
+        raise ConfigError(_named(data, "sim.mic_rate_hz", "sim.rate_hz"), problem, source=source)
+    reflection = mission.source.reflection
+    if reflection is None:
+        return
+    if reflection.gain_db >= 0.0:
+        problem = f"{reflection.gain_db} dB: a reflection is quieter than its source (below 0 dB)"
+        raise ConfigError("source.reflection.gain_db", problem, source=source)
+    sources = [case.source for case in mission.cases] or [mission.source.position]
+    for x, y in sources:
+        if math.hypot(reflection.position[0] - x, reflection.position[1] - y) <= radius:
+            problem = f"within the success radius of the source at ({x}, {y})"
+            raise ConfigError("source.reflection.position", problem, source=source)
 
 
 CASE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")

@@ -275,3 +275,29 @@ def test_a_random_start_and_a_source_on_the_border_are_fine(tmp_path: Path) -> N
     text = _CASE.format(name="RW_1.b-c", start='"random"', source="[1.0, -1.0]")
     mission = load_mission(_write(tmp_path, text))
     assert mission.cases[0].name == "RW_1.b-c"
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "word"),
+    [
+        ("[mission]\nsuccess_radius_m = 2.0\n", "mission.success_radius_m", "not smaller"),
+        ("[sim]\nrate_hz = 50.0\nmic_rate_hz = 100.0\n", "sim.mic_rate_hz", "above sim.rate_hz"),
+        (
+            "[source.reflection]\nposition = [0.0, 0.0]\ngain_db = 3.0\n",
+            "source.reflection.gain_db",
+            "quieter",
+        ),
+        (
+            "[source.reflection]\nposition = [0.5, 0.5]\n"
+            + _CASE.format(name="C1", start="[0.0, 0.0]", source="[0.55, 0.5]"),
+            "source.reflection.position",
+            "success radius",
+        ),
+    ],
+)
+def test_a_world_that_cannot_mean_anything_is_one_line(
+    tmp_path: Path, text: str, field: str, word: str
+) -> None:
+    error = _load_error(tmp_path, text)
+    assert error.field == field
+    assert word in error.problem
