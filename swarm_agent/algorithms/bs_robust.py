@@ -28,18 +28,16 @@ Everything else is BS-P's.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Annotated, ClassVar
 
 import msgspec
 import numpy as np
 
 from swarm_agent.algorithms.base import AlgorithmContext, FloatArray, Point, Proposal
-from swarm_agent.algorithms.bayes_swarm import BayesSwarmP, BayesSwarmParams
+from swarm_agent.algorithms.bayes_swarm import BayesSwarmP, BayesSwarmParams, Fraction, NonNegative
 from swarm_agent.config import Arena
 from swarm_agent.gp.cells import CellStore
-
-Fraction = Annotated[float, msgspec.Meta(ge=0, le=1)]
-NonNegative = Annotated[float, msgspec.Meta(ge=0)]
 
 LISTENED_WITHIN_M = 0.05
 """A robot this close to where it last listened does not listen again before moving."""
@@ -101,7 +99,7 @@ class BayesSwarmRobust(BayesSwarmP):
         self.robust: RobustParams = self.params
         self.bias = DriveBias(context.arena, pairs=self.robust.bias_pairs)
         # samples heard driving, until the data say whether they count
-        self._held: list[tuple[FloatArray, FloatArray, FloatArray]] = []
+        self._held: deque[tuple[FloatArray, FloatArray, FloatArray]] = deque()
         self._held_count = 0
         # True once the data show driving does not bias what the robots hear
         self.driving_counts = False
@@ -121,7 +119,7 @@ class BayesSwarmRobust(BayesSwarmP):
             self._held.append((x[moving], y[moving], spl[moving]))
             self._held_count += int(np.sum(moving))
             while self._held_count > MAX_HELD_SAMPLES:
-                self._held_count -= len(self._held.pop(0)[0])
+                self._held_count -= len(self._held.popleft()[0])
         if np.any(~moving):
             self.belief.add(x[~moving], y[~moving], spl[~moving])
         bias = self.bias.bias_db

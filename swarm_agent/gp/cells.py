@@ -53,9 +53,7 @@ class CellStore:
         """Pool samples; non-finite ones must have been dropped by the caller."""
         if len(x) == 0:
             return
-        ix = np.clip(((x - self.arena.x_min) / self.cell_m).astype(np.int64), 0, self.nx - 1)
-        iy = np.clip(((y - self.arena.y_min) / self.cell_m).astype(np.int64), 0, self.ny - 1)
-        flat = ix * self.ny + iy
+        flat = self._cell_of(x, y)
         slots = self._index[flat]
         new = np.unique(flat[slots < 0])
         if len(new):
@@ -70,6 +68,12 @@ class CellStore:
         self.samples += len(x)
         self.total += float(np.sum(value))
         self.total_sq += float(np.sum(value * value))
+
+    def _cell_of(self, x: FloatArray, y: FloatArray) -> np.ndarray:
+        """The flat grid cell of each point; points outside go to the nearest border cell."""
+        ix = np.clip(((x - self.arena.x_min) / self.cell_m).astype(np.int64), 0, self.nx - 1)
+        iy = np.clip(((y - self.arena.y_min) / self.cell_m).astype(np.int64), 0, self.ny - 1)
+        return ix * self.ny + iy
 
     def _grow(self, needed: int) -> None:
         capacity = len(self._count)
@@ -123,9 +127,7 @@ class CellStore:
 
     def means_at(self, x: FloatArray, y: FloatArray) -> FloatArray:
         """The mean value of the cell each point falls in; NaN where a cell is empty."""
-        ix = np.clip(((x - self.arena.x_min) / self.cell_m).astype(np.int64), 0, self.nx - 1)
-        iy = np.clip(((y - self.arena.y_min) / self.cell_m).astype(np.int64), 0, self.ny - 1)
-        slots = self._index[ix * self.ny + iy]
+        slots = self._index[self._cell_of(x, y)]
         out = np.full(len(slots), np.nan)
         held = slots >= 0
         out[held] = self._sum[slots[held]] / self._count[slots[held]]
