@@ -7,6 +7,12 @@ decision (a stop), and sensors are asked for at the poll rate. Any error, a repl
 parse or one that does not arrive within ``reply_timeout_s``, closes the socket: after
 that the stream's alignment is unknown, and reopening is the one sure resynchronisation.
 Reconnects back off exponentially from ``backoff_min_s`` to ``backoff_max_s``.
+
+The robot keeps its last wheel speeds until its next packet, through any disconnect, so
+every close sends the zero-speed packet first (``_close``) while the socket can still
+carry it: a robot that answers garbage or goes quiet stops, instead of driving on through
+the backoff. Only the robot-to-PC stream is misaligned after a bad reply; the PC sends
+whole packets (``_send`` completes a half-sent one first), so the robot reads the stop.
 """
 
 from __future__ import annotations
@@ -36,6 +42,13 @@ log = logging.getLogger("epuck_bridge")
 
 _RECV_SIZE = 65536
 _SHUTDOWN_CONNECT_S = 0.5
+# The stop before a close: how long its send may block, and how long to read what the
+# robot still sends (its answer to the stop) before closing. A close with unread bytes
+# resets the connection, which can drop the stop still in flight; a dead socket costs
+# at most these two bounds.
+STOP_SEND_S = 0.2
+STOP_DRAIN_S = 0.2
+_ZERO = WheelDecision(0, 0, "shutdown")
 
 
 class LinkEvents(Protocol):
@@ -91,6 +104,7 @@ class RobotLink:
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"robot-{robot}", daemon=True)
         self._sock: socket.socket | None = None
+        self._unsent = b""  # the tail of a packet a failed send left half-sent
 
     @property
     def address(self) -> str:
@@ -160,7 +174,7 @@ class RobotLink:
                         reason,
                         backoff,
                     )
-                    self._close(sock)
+                    self._close(sock, stop_first=True)
                     self.events.on_link(self.robot, "down", reason)
                 # Only a link that worked for a while earns a fast retry: a robot that
                 # answers garbage at once must not be reconnected in a tight loop.
@@ -180,10 +194,15 @@ class RobotLink:
             if self.connects == 0:
                 log.warning("robot %d (%s): %s; retrying", self.robot, self.address, reason)
             return None
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.settimeout(self.settings.reply_timeout_s)
+        self._sock, self._unsent = sock, b""
+        try:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.settimeout(self.settings.reply_timeout_s)
+        except OSError as error:
+            self._close(sock, stop_first=True)
+            self.events.on_link(self.robot, "down", f"cannot set up the socket: {error}")
+            return None
         self.connects += 1
-        self._sock = sock
         log.info("robot %d: connected to %s", self.robot, self.address)
         self.events.on_link(self.robot, "up", "")
         return sock
@@ -221,16 +240,35 @@ class RobotLink:
 
     def _exchange(self, sock: socket.socket, decision: WheelDecision, *, sensors: bool) -> Reply:
         command = Command(left=decision.left, right=decision.right, sensors=sensors)
-        sock.sendall(encode_command(command))
-        index = self.packets
-        self.packets += 1
-        self._ever_moved = self._ever_moved or decision.moving
-        self.events.on_wheels(self.robot, decision, index)
+        self._send_command(sock, command, decision)
         reply = self._read_reply(sock, command)
         self._good_replies += 1
         if reply.sensors is not None:
             self.events.on_sensors(self.robot, reply.sensors)
         return reply
+
+    def _send_command(self, sock: socket.socket, command: Command, decision: WheelDecision) -> None:
+        """Send one packet, count it and report it as ``wheels`` (the robot now runs it)."""
+        self._send(sock, encode_command(command))
+        index = self.packets
+        self.packets += 1
+        self._ever_moved = self._ever_moved or decision.moving
+        self.events.on_wheels(self.robot, decision, index)
+
+    def _send(self, sock: socket.socket, data: bytes) -> None:
+        """``sendall`` that remembers what a failure left unsent of a half-sent packet.
+
+        ``sendall`` cannot tell how much went out; a stop sent after a half packet would be
+        read shifted, as other wheel speeds. ``_stop_before_close`` sends the tail first.
+        """
+        view = memoryview(data)
+        while view:
+            try:
+                view = view[sock.send(view) :]
+            except OSError:
+                self._unsent = bytes(view) if len(view) < len(data) else b""
+                raise
+        self._unsent = b""
 
     def _read_reply(self, sock: socket.socket, command: Command) -> Reply:
         reader = ReplyReader(command.replies)
@@ -251,8 +289,7 @@ class RobotLink:
                 return reply
 
     def _stop_motors(self) -> None:
-        """Send zero before the socket closes; reconnect once briefly if the link is down."""
-        zero = WheelDecision(0, 0, "shutdown")
+        """Send zero and wait for its reply; reconnect once briefly if the link is down."""
         sock = self._sock or self._connect(_SHUTDOWN_CONNECT_S)
         if sock is None:
             # A robot this bridge never set moving has nothing to stop.
@@ -265,16 +302,64 @@ class RobotLink:
             )
             return
         try:
-            self._exchange(sock, zero, sensors=False)
+            self._exchange(sock, _ZERO, sensors=False)
             self.stopped_cleanly = True
             log.info("robot %d: motors zeroed", self.robot)
         except (OSError, ProtocolError) as error:
             log.error("robot %d (%s): stop not confirmed: %s", self.robot, self.address, error)
         finally:
-            self._close(sock)
+            # A confirmed stop needs no second one; anything else sends it again.
+            self._close(sock, stop_first=not self.stopped_cleanly)
             self.events.on_link(self.robot, "down", "bridge stopped")
 
-    def _close(self, sock: socket.socket) -> None:
+    def _close(self, sock: socket.socket, *, stop_first: bool) -> None:
+        """Close the socket, with ``stop_first`` after the zero-speed packet (never raises).
+
+        Every close but the one after a confirmed stop passes ``stop_first``: the robot
+        keeps its last speeds until its next packet, whatever happens to the socket.
+        """
         self._sock = None
+        if stop_first:
+            self._stop_before_close(sock)
         with contextlib.suppress(OSError):
             sock.close()
+
+    def _stop_before_close(self, sock: socket.socket) -> None:
+        """Best effort: send zero (within ``STOP_SEND_S``), then read until the robot is done.
+
+        Its answer is not parsed: after a bad reply the stream's alignment is unknown.
+        """
+        try:
+            sock.settimeout(STOP_SEND_S)
+            self._send(sock, self._unsent + encode_command(Command(sensors=False)))
+        except OSError as error:
+            log.warning("robot %d: no stop before the close: %s", self.robot, error)
+            return
+        index = self.packets
+        self.packets += 1
+        log.info("robot %d: zero speed sent before closing the link", self.robot)
+        self._report_stop(index)
+        self._drain(sock)
+
+    def _report_stop(self, index: int) -> None:
+        """Publish the stop as ``wheels``; a bug in a handler must not skip the close."""
+        try:
+            self.events.on_wheels(self.robot, _ZERO, index)
+        except Exception:
+            log.exception("robot %d: reporting the stop failed", self.robot)
+
+    def _drain(self, sock: socket.socket) -> None:
+        """Half-close, then read until the robot closes or ``STOP_DRAIN_S`` runs out.
+
+        A socket closed with unread bytes sends a reset, and a reset may drop the stop
+        still in flight; after the FIN the robot reads the stop, then the end.
+        """
+        deadline = self.clock() + STOP_DRAIN_S
+        try:
+            sock.shutdown(socket.SHUT_WR)
+            while (remaining := deadline - self.clock()) > 0:
+                sock.settimeout(remaining)
+                if not sock.recv(_RECV_SIZE):
+                    return
+        except OSError as error:  # a timeout, or a reset: nothing more to wait for
+            log.debug("robot %d: drain before the close ended: %s", self.robot, error)
