@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 
 from sim.microphones import MicrophoneArray
+from sim.placement import start_positions
 from sim.source import SoundField
 from swarm_agent import epuck, judge
 from swarm_agent.calibration import AmplitudeCalibration
@@ -25,10 +26,6 @@ from swarm_agent.navigation import wrap_angle
 Phase = Literal["running", "found", "timeout"]
 Sample = tuple[float, float, float]
 
-FORMATION_MARGIN_M = 0.05
-RANDOM_MARGIN_M = 0.1
-RANDOM_MIN_SEPARATION_M = 0.12
-RANDOM_START_ATTEMPTS = 10_000
 _STRAIGHT_OMEGA = 1e-9
 
 
@@ -59,23 +56,6 @@ def integrate_unicycle(
         y - radius * (math.cos(new_yaw) - math.cos(yaw)),
         wrap_angle(new_yaw),
     )
-
-
-def formation(n: int, centre: tuple[float, float], spacing: float) -> list[tuple[float, float]]:
-    """A square grid (ceil(sqrt(n)) columns) centred on ``centre``; a short last row is centred."""
-    cols = math.ceil(math.sqrt(n))
-    rows = math.ceil(n / cols)
-    points = []
-    for i in range(n):
-        row, col = divmod(i, cols)
-        in_row = min(cols, n - row * cols)
-        points.append(
-            (
-                centre[0] + (col - (in_row - 1) / 2) * spacing,
-                centre[1] + (row - (rows - 1) / 2) * spacing,
-            )
-        )
-    return points
 
 
 class World:
@@ -124,7 +104,8 @@ class World:
         streams = [seq.spawn(2) for seq in robot_seqs]
         self._motor_rngs = [np.random.default_rng(motor) for motor, _ in streams]
         self._mic_rngs = [np.random.default_rng(mic) for _, mic in streams]
-        starts = self._start_positions(layout_rng)
+        spacing = self.mission.sim.start_spacing_m
+        starts = start_positions(self.mission.arena, self.case, self._count, spacing, layout_rng)
         self.robots = []
         for i, (x, y) in enumerate(starts):
             yaw = float(layout_rng.uniform(-math.pi, math.pi))
@@ -135,40 +116,6 @@ class World:
         self.collisions = 0
         self._overlapping = self._overlapping_pairs()
         self.trajectories = [[(0.0, body.x, body.y)] for body in self.robots]
-
-    def _start_positions(self, rng: np.random.Generator) -> list[tuple[float, float]]:
-        arena = self.mission.arena
-        start = self.case.start
-        if start == "random":
-            return self._random_starts(rng)
-        points = formation(self._count, (start[0], start[1]), self.mission.sim.start_spacing_m)
-        # Shift the block inwards as a whole before clamping, so a start near a wall keeps
-        # the spacing instead of piling robots onto one clamped point.
-        xs = [p[0] for p in points]
-        ys = [p[1] for p in points]
-        lo_x, hi_x = arena.x_min + FORMATION_MARGIN_M, arena.x_max - FORMATION_MARGIN_M
-        lo_y, hi_y = arena.y_min + FORMATION_MARGIN_M, arena.y_max - FORMATION_MARGIN_M
-        shift_x = max(lo_x - min(xs), 0.0) + min(hi_x - max(xs), 0.0)
-        shift_y = max(lo_y - min(ys), 0.0) + min(hi_y - max(ys), 0.0)
-        return [
-            arena.clamp(float(x + shift_x), float(y + shift_y), FORMATION_MARGIN_M)
-            for x, y in points
-        ]
-
-    def _random_starts(self, rng: np.random.Generator) -> list[tuple[float, float]]:
-        arena = self.mission.arena
-        m = RANDOM_MARGIN_M
-        points: list[tuple[float, float]] = []
-        for _ in range(self._count):
-            for _attempt in range(RANDOM_START_ATTEMPTS):
-                x = float(rng.uniform(arena.x_min + m, arena.x_max - m))
-                y = float(rng.uniform(arena.y_min + m, arena.y_max - m))
-                if all(math.hypot(x - px, y - py) >= RANDOM_MIN_SEPARATION_M for px, py in points):
-                    points.append((x, y))
-                    break
-            else:
-                raise ValueError(f"cannot place {self._count} robots apart in the arena")
-        return points
 
     def set_command(self, robot: int, v: float, omega: float) -> None:
         """Apply a twist: firmware clamp, then per-wheel multiplicative motor noise.

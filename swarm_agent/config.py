@@ -20,7 +20,12 @@ from swarm_agent.epuck import MAX_WHEEL_SPEED_MPS
 from swarm_agent.errors import ConfigError
 from swarm_agent.faults import FaultSyntaxError, parse_fault
 
-Positive = Annotated[float, msgspec.Meta(gt=0)]
+# No setting means anything near 1e300 (an arena that size killed the agents with
+# "Maximum allowed size exceeded"): positive numbers stop at a million, sizes far sooner.
+Positive = Annotated[float, msgspec.Meta(gt=0, le=1e6)]
+ARENA_MAX_SIDE_M = 100.0
+ARENA_MAX_COORDINATE_M = 1000.0
+TIME_LIMIT_MAX_S = 86_400.0
 NonNegative = Annotated[float, msgspec.Meta(ge=0)]
 Fraction = Annotated[float, msgspec.Meta(ge=0, le=1)]
 Point = tuple[float, float]
@@ -53,6 +58,11 @@ class Arena(_Section, frozen=True):
             raise ValueError("x_min must be below x_max")
         if self.y_min >= self.y_max:
             raise ValueError("y_min must be below y_max")
+        edges = (self.x_min, self.x_max, self.y_min, self.y_max)
+        if any(abs(edge) > ARENA_MAX_COORDINATE_M for edge in edges):
+            raise ValueError(f"edges must lie within {ARENA_MAX_COORDINATE_M:g} m of the origin")
+        if max(self.x_max - self.x_min, self.y_max - self.y_min) > ARENA_MAX_SIDE_M:
+            raise ValueError(f"at most {ARENA_MAX_SIDE_M:g} m across (grids grow with it)")
 
     @property
     def diagonal(self) -> float:
@@ -192,7 +202,7 @@ class Case(_Section, frozen=True):
 class MissionSettings(_Section, frozen=True):
     name: str = "mission"
     robots: Annotated[int, msgspec.Meta(ge=1, le=64)] = 4
-    time_limit_s: Positive = 300.0
+    time_limit_s: Annotated[float, msgspec.Meta(gt=0, le=TIME_LIMIT_MAX_S)] = 300.0
     success_radius_m: Positive = 0.2
     algorithm: str = "pso"
     seed: Annotated[int, msgspec.Meta(ge=0)] = 0
@@ -504,6 +514,9 @@ def load_mission(path: str | Path) -> MissionFile:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ConfigError("mission file", f"not valid TOML: {error}", source=str(path)) from None
+    if not data:
+        problem = "is empty: a mission needs at least a [mission] table or a [[cases]] entry"
+        raise ConfigError("mission file", problem, source=str(path))
     return _resolve_files(parse_mission(data, source=str(path)), path)
 
 

@@ -98,8 +98,11 @@ def test_defaults_match_design() -> None:
     assert mission.cases == []
 
 
-def test_an_empty_file_is_all_defaults(tmp_path: Path) -> None:
-    assert load_mission(_write(tmp_path, "")) == MissionFile()
+def test_an_empty_file_is_an_error_but_one_table_is_all_defaults(tmp_path: Path) -> None:
+    for text in ("", "# only a comment\n\n"):
+        with pytest.raises(ConfigError, match="mission file: is empty"):
+            load_mission(_write(tmp_path, text))
+    assert load_mission(_write(tmp_path, "[mission]\n")) == MissionFile()
 
 
 def test_integers_are_accepted_for_floats(tmp_path: Path) -> None:
@@ -140,7 +143,7 @@ BAD_FILES = [
     # Found by fuzzing (test_fuzz_config.py): TOML's nan and inf were accepted, an empty or
     # multi-line quoted key made a message with no key or on two lines.
     ("NaN bound", "[arena]\nx_min = nan\n", "arena.x_min", "finite"),
-    ("inf time limit", "[mission]\ntime_limit_s = inf\n", "mission.time_limit_s", "finite"),
+    ("inf time limit", "[mission]\ntime_limit_s = inf\n", "mission.time_limit_s", "<="),
     ("NaN point", "[source]\nposition = [0.0, -nan]\n", "source.position[1]", "finite"),
     ("inf start", GOOD_CASE.replace("[0.0, 0.0]", "[inf, 0.0]"), "cases[0].start[0]", "finite"),
     ("empty key", '[mission]\n"" = 1\n', "mission.''", "unknown"),
@@ -148,6 +151,12 @@ BAD_FILES = [
     ("newline key", '[mission]\n"a\\nb" = 1\n', "mission.'a\\nb'", "unknown"),
     ("NUL in csv name", '[source]\nkind = "measured"\nmeasured_csv = "a\\u0000.csv"\n',
      "source.measured_csv", "null"),
+    # Sizes that keep grids and time limits tractable (issue 14).
+    ("huge arena", "[arena]\nx_min = -1e300\nx_max = 1e300\n", "arena", "within 1000 m"),
+    ("wide arena", "[arena]\nx_min = -60.0\nx_max = 60.0\n", "arena", "at most 100 m"),
+    ("far arena", "[arena]\nx_min = 5000.0\nx_max = 5001.0\n", "arena", "within 1000 m"),
+    ("day-long limit", "[mission]\ntime_limit_s = 1e6\n", "mission.time_limit_s", "<="),
+    ("huge timeout", "[sim]\ntick_timeout_s = 1e300\n", "sim.tick_timeout_s", "<="),
 ]  # fmt: skip
 
 

@@ -9,7 +9,8 @@ import msgspec
 import numpy as np
 import pytest
 
-from sim.world import World, formation, integrate_unicycle
+from sim.placement import formation
+from sim.world import World, integrate_unicycle
 from swarm_agent import epuck
 from swarm_agent.config import MissionFile, parse_mission
 
