@@ -18,6 +18,10 @@ class ConfigError(SwarmSearchError):
         super().__init__(f"{where}{field}: {problem}")
 
 
+class OutputError(SwarmSearchError):
+    """A file of ours could not be written: a full disk, a read-only folder."""
+
+
 class UnknownAlgorithmError(ConfigError):
     """The requested search algorithm is neither built in nor installed as a plugin."""
 

@@ -26,7 +26,9 @@ from typing import Any
 
 from sim.harness import identity
 from sim.harness.executors import check_jobs, dask_address, default_jobs, open_executor
+from sim.harness.outdir import claim, write_text
 from sim.harness.report import format_csv, format_markdown, format_table, summarise
+from sim.harness.resume import Fingerprints, resume
 from sim.harness.runner import (
     BACKENDS,
     INPROCESS,
@@ -36,6 +38,7 @@ from sim.harness.runner import (
     RunSpec,
     build_result,
     check_backend,
+    check_room,
     resolve_run,
     run_mission,
     simulate,
@@ -129,10 +132,8 @@ def read_results(out: Path) -> list[dict[str, Any]]:
 
 
 def write_results(out: Path, results: list[dict[str, Any]]) -> None:
-    """Atomically: an interruption never leaves half a file."""
-    tmp = out / f"{RESULTS}.tmp"
-    tmp.write_text(json.dumps(results, indent=2) + "\n")
-    tmp.replace(out / RESULTS)
+    """Atomically: an interruption or a full disk never leaves half a file."""
+    write_text(out / RESULTS, json.dumps(results, indent=2) + "\n")
 
 
 def _eta(seconds: float) -> str:
@@ -151,9 +152,12 @@ def execute(
     keep_interrupted: bool = False,
     jobs: int = 1,
     executor: str | None = None,
+    force: bool = False,
 ) -> list[dict[str, Any]]:
     """Run every spec not in ``results`` yet; returns all results, old and new, in plan order.
 
+    A row of ``results`` counts only if its fingerprint matches its spec
+    (``sim.harness.resume``): else ``ResumeError``, or with ``force`` it runs again.
     A run cut short by ``stop`` is left out, so that a resumed campaign runs it again;
     ``keep_interrupted`` records it (as aborted) instead, for a one-off ``run``. With
     ``jobs`` > 1 or an ``executor`` (``dask://HOST:PORT``) runs go to a pool
@@ -162,17 +166,21 @@ def execute(
     Progress is logged after each run: runs done, successes so far, time left (from the
     mean wall time of the runs made in this session).
     """
-    results = list(results or [])
-    finished = {r["run_id"] for r in results}
-    todo = [spec for spec in specs if spec.run_id not in finished]
-    if finished:
-        log.info("%d of %d runs already in %s: skipping them", len(specs) - len(todo),
-                 len(specs), out / RESULTS)  # fmt: skip
+    fingerprints = Fingerprints()
+    plan = resume(specs, results or [], fingerprints, where=out / RESULTS, force=force)
+    results, todo = plan.kept, plan.todo
+    if plan.dropped:
+        log.warning("--force: %d rows of %s differ from this plan: running them again",
+                    plan.dropped, out / RESULTS)  # fmt: skip
+    if results:
+        log.info("%d of %d runs already in %s: skipping them", len(results), len(specs),
+                 out / RESULTS)  # fmt: skip
     order = {spec.run_id: index for index, spec in enumerate(specs)}
     progress = _Progress(len(specs), len(todo))
 
     def record(outcome: RunOutcome) -> None:
         result = outcome.result
+        result["fingerprint"] = fingerprints.of(outcome.spec)
         if outcome.summary is not None:
             from sim.harness.plotting import plot_trajectories  # noqa: PLC0415 (matplotlib)
 
@@ -287,8 +295,8 @@ def write_reports(out: Path, results: list[dict[str, Any]], mission: MissionFile
     rows = summarise(results)
     written = []
     if rows:
-        (out / "results.md").write_text(format_markdown(rows) + "\n")
-        (out / "results.csv").write_text(format_csv(rows))
+        write_text(out / "results.md", format_markdown(rows) + "\n")
+        write_text(out / "results.csv", format_csv(rows))
         written += [out / "results.md", out / "results.csv"]
         from sim.harness.boxplots import plot_mission_times  # noqa: PLC0415 (matplotlib)
 
@@ -360,6 +368,7 @@ def campaign_command(args: argparse.Namespace) -> int:
     )
     for spec in specs:
         check_backend(spec)
+        check_room(spec, mission)
     if args.check and args.backend != INPROCESS:
         raise ConfigError("--check", "compares an --backend inprocess campaign with processes")
     if args.check < 0:
@@ -370,15 +379,23 @@ def campaign_command(args: argparse.Namespace) -> int:
             raise ConfigError("--executor", "needs --backend inprocess")
     jobs = check_jobs(args.jobs if args.jobs is not None else default_jobs(args.backend))
     out: Path = args.out or Path("runs") / f"{mission.mission.name}-campaign"
-    out.mkdir(parents=True, exist_ok=True)
+    with claim(out, "campaign"):
+        return _campaign(args, mission, specs, out, jobs)
+
+
+def _campaign(
+    args: argparse.Namespace, mission: MissionFile, specs: list[RunSpec], out: Path, jobs: int
+) -> int:
+    """The campaign in its claimed folder: run what is missing, then the reports."""
     previous = read_results(out)
     stop = threading.Event()
     stop_on_signals(stop, log, "stopping the current run; start again with the same --out")
     log.info("campaign: %d runs (%s) -> %s", len(specs), _describe(specs), out)
     began = time.strftime("%Y-%m-%d %H:%M:%S")
     results = execute(
-        specs, mission, out, stop, results=previous, jobs=jobs, executor=args.executor
-    )
+        specs, mission, out, stop, results=previous, jobs=jobs, executor=args.executor,
+        force=args.force,
+    )  # fmt: skip
     written = write_reports(out, results, mission)
     record = {
         "command": " ".join(["swarm-mission", *sys.argv[1:]]),
@@ -388,7 +405,7 @@ def campaign_command(args: argparse.Namespace) -> int:
         "last_session": {"began": began, "ended": time.strftime("%Y-%m-%d %H:%M:%S")},
         "machine": _machine(),
     }
-    (out / "campaign.json").write_text(json.dumps(record, indent=2) + "\n")
+    write_text(out / "campaign.json", json.dumps(record, indent=2) + "\n")
     mismatched = 0
     if args.check and not stop.is_set():
         mismatched = check_against_processes(specs, results, out, stop, args.check)
@@ -435,7 +452,7 @@ def check_against_processes(
             log.error("check %s: the processes differ: %s", spec.run_id, "; ".join(found))
         else:
             log.info("check %s: identical as processes", spec.run_id)
-    (out / "check.json").write_text(json.dumps(checks, indent=2) + "\n")
+    write_text(out / "check.json", json.dumps(checks, indent=2) + "\n")
     same = sum(bool(c["identical"]) for c in checks)
     where = out / "check.json"
     print(f"check:   {same} of {len(checks)} sampled runs identical as processes ({where})")
@@ -463,10 +480,10 @@ def rerun_command(args: argparse.Namespace) -> int:
     spec = RunSpec.from_dict(row["spec"])
     mission = load_mission(spec.config)
     out: Path = args.out or args.dir / "reruns" / time.strftime("%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
     stop = threading.Event()
     stop_on_signals(stop, log, "stopping the rerun")
-    rerun = execute([spec], mission, out, stop)
+    with claim(out, "rerun"):
+        rerun = execute([spec], mission, out, stop)
     if not rerun:
         return 130
     result = rerun[0]
@@ -491,7 +508,8 @@ def add_parsers(commands: Any) -> None:
         description=(
             "Run every case x algorithm x noise variant x run that the mission file's "
             "[campaign] names (defaults: every case, mission.algorithm, source.noise, "
-            "mission.runs). Resumable: runs already in DIR/results.json are skipped. Writes "
+            "mission.runs). Resumable: runs already in DIR/results.json are skipped when made "
+            "from the same spec, mission settings and code (else refused; see --force). Writes "
             "results.json, results.md and results.csv (the paper-style table), box plots "
             "of mission times (mission-times-CASE.png/.pdf) and campaign.json (the command "
             "and the machine)."
@@ -504,6 +522,15 @@ def add_parsers(commands: Any) -> None:
     campaign.add_argument("--seed", type=int, help="seed of run 0; run i uses seed + i")
     campaign.add_argument(
         "--no-record", action="store_true", help="do not record runs (MCAP; about 30 %% faster)"
+    )
+    campaign.add_argument(
+        "--force",
+        action="store_true",
+        help=(
+            "run again the rows of DIR/results.json that this plan would not make (another "
+            "seed, mission file, time limit or code version) and drop the old ones; without "
+            "it such a folder is refused"
+        ),
     )
     add_backend_argument(campaign)
     campaign.add_argument(

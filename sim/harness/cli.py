@@ -14,9 +14,10 @@ from typing import Any
 from sim.harness import campaign, faultstudy
 from sim.harness.campaign import add_backend_argument
 from sim.harness.faults import parse_run_faults
+from sim.harness.outdir import claim, write_text
 from sim.harness.replay import add_parsers as add_replay_parser
 from sim.harness.report import format_markdown, format_table, summarise
-from sim.harness.runner import FAKE_EPUCK, RunSpec, check_backend
+from sim.harness.runner import FAKE_EPUCK, RunSpec, check_backend, check_room
 from sim.harness.scan import add_scan_parser
 from swarm_agent import __version__
 from swarm_agent.config import NOISE_VARIANTS, MissionFile, load_mission
@@ -112,10 +113,6 @@ def run_command(args: argparse.Namespace) -> int:
     algorithm, runs, noise, seed = _check(args, mission)
     cases = campaign.select_cases(mission, args.case)
     out = args.out or Path("runs") / f"{mission.mission.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    out.mkdir(parents=True, exist_ok=True)
-    stop = threading.Event()
-
-    stop_on_signals(stop, log, "stopping the current run and every process")
 
     specs = [
         RunSpec(
@@ -139,18 +136,23 @@ def run_command(args: argparse.Namespace) -> int:
     ]
     for spec in specs:
         check_backend(spec)
+        check_room(spec, mission, field="--robots" if args.robots else None)
         try:
             parse_run_faults(spec.faults, spec.robots, spec.backend)
         except ValueError as error:
             raise ConfigError("--fault", f"{spec.run_id}: {error}") from None
     log.info("%d runs: %s x %d, algorithm %s, noise %s -> %s", len(specs),
              ", ".join(c.name for c in cases), runs, algorithm, noise, out)  # fmt: skip
-    results = campaign.execute(specs, mission, out, stop, keep_interrupted=True)
-    rows = summarise(results)
+    stop = threading.Event()
+    stop_on_signals(stop, log, "stopping the current run and every process")
+    with claim(out, "run"):
+        results = campaign.execute(specs, mission, out, stop, keep_interrupted=True)
+        rows = summarise(results)
+        if rows:
+            write_text(out / "results.md", format_markdown(rows) + "\n")
     if rows:
         print()
         print(format_table(rows))
-        (out / "results.md").write_text(format_markdown(rows) + "\n")
     print()
     print(f"results: {out / 'results.json'}")
     plots = [r["plot"] for r in results if r.get("plot")]

@@ -22,8 +22,9 @@ from mcap.reader import make_reader
 
 from sim.harness import campaign
 from sim.harness.faults import applied_process_faults
+from sim.harness.outdir import claim, write_text
 from sim.harness.runner import RunSpec
-from swarm_agent.config import load_mission
+from swarm_agent.config import Case, MissionFile, load_mission
 from swarm_agent.console import LEVELS, stop_on_signals
 from swarm_agent.errors import ConfigError
 from swarm_agent.faults import SIM_TARGET
@@ -78,6 +79,11 @@ def add_parsers(commands: Any) -> None:
         "--only", action="append", default=[], metavar="NAME", help="run only this scenario"
     )
     study.add_argument("--out", type=Path, required=True, help="output directory")
+    study.add_argument(
+        "--force",
+        action="store_true",
+        help="run again the rows of a scenario's folder that this plan would not make",
+    )
     study.add_argument("--log-level", choices=LEVELS, default="info")
 
 
@@ -93,6 +99,20 @@ def faults_command(args: argparse.Namespace) -> int:
         raise ConfigError("--runs", "must be 1 or more")
     stop = threading.Event()
     stop_on_signals(stop, log, "stopping the current run and every process")
+    with claim(args.out, "faults"):
+        rows = _scenarios(args, mission, cases, stop)
+    print(format_rows(rows))
+    print(f"\nresults: {args.out / 'faults.md'}")
+    return 130 if stop.is_set() else 0
+
+
+def _scenarios(
+    args: argparse.Namespace,
+    mission: MissionFile,
+    cases: dict[str, Case | None],
+    stop: threading.Event,
+) -> list[dict[str, Any]]:
+    """Every scenario's runs in its own folder under the claimed ``--out``; the rows."""
     rows = []
     for name, faults, clock, long_case in SCENARIOS:
         if (args.only and name not in args.only) or stop.is_set():
@@ -117,14 +137,14 @@ def faults_command(args: argparse.Namespace) -> int:
             for index in range(args.runs)
         ]
         out = args.out / name.replace(" ", "-").replace(":", "-").replace("@", "-at-")
-        out.mkdir(parents=True, exist_ok=True)
-        results = campaign.execute(specs, mission, out, stop, results=campaign.read_results(out))
+        out.mkdir(exist_ok=True)
+        results = campaign.execute(
+            specs, mission, out, stop, results=campaign.read_results(out), force=args.force
+        )
         rows.append(scenario_row(name, case_name, results))
-    (args.out / "faults.json").write_text(json.dumps(rows, indent=2) + "\n")
-    (args.out / "faults.md").write_text(format_rows(rows) + "\n")
-    print(format_rows(rows))
-    print(f"\nresults: {args.out / 'faults.md'}")
-    return 130 if stop.is_set() else 0
+    write_text(args.out / "faults.json", json.dumps(rows, indent=2) + "\n")
+    write_text(args.out / "faults.md", format_rows(rows) + "\n")
+    return rows
 
 
 # -- measures ------------------------------------------------------------------------------

@@ -33,7 +33,15 @@ from sim.harness.faults import (
 )
 from sim.harness.ports import free_tcp_port, unique_namespace
 from sim.harness.processes import Child, console_script, send_signal, spawn, stop_all
-from swarm_agent.config import Case, ResolvedMission, load_mission, replace, write_resolved
+from sim.placement import placement_problem
+from swarm_agent.config import (
+    Case,
+    MissionFile,
+    ResolvedMission,
+    load_mission,
+    replace,
+    write_resolved,
+)
 from swarm_agent.errors import ConfigError
 from swarm_agent.faults import BRIDGE_TARGET, SIM_TARGET, Fault, ProcessFault
 from swarm_agent.protocol import Keys
@@ -233,6 +241,21 @@ def check_backend(spec: RunSpec) -> None:
         raise ConfigError("--backend", "inprocess takes no agent arguments or endpoints")
 
 
+def check_room(spec: RunSpec, mission: MissionFile, *, field: str | None = None) -> None:
+    """Robots that cannot start apart are one line before any process starts, naming
+    ``field`` (e.g. ``--robots``) or else the case's start."""
+    if spec.case_in_file:
+        index = next(i for i, case in enumerate(mission.cases) if case.name == spec.case)
+        case, where = mission.cases[index], f"cases[{index}].start"
+    else:
+        case = Case(name=spec.case, start=(0.0, 0.0), source=mission.source.position)
+        where = "mission.robots"
+    problem = placement_problem(mission.arena, case, spec.robots, mission.sim.start_spacing_m)
+    if problem is not None:
+        source = None if field else str(spec.config)
+        raise ConfigError(field or where, f"{spec.case}: {problem}", source=source)
+
+
 def resolve_run(spec: RunSpec) -> ResolvedMission:
     """The mission of ``spec`` with its overrides applied, once for every process of it."""
     mission = load_mission(spec.config)
@@ -393,7 +416,8 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     phase = summary.phase if summary is not None else "aborted"
     reason = summary.reason if summary is not None else ""
     if summary is None:
-        reason = f"{judge.name} crashed" if judge and judge.returncode not in (0, None) else reason
+        if judge is not None and judge.returncode not in (0, None):
+            reason = judge_failure(judge)
         reason = reason or "no summary"
         if judge is not None and not interrupted:
             log.error("%s gave no summary; last lines of its log:\n%s", judge.name, judge.tail())
@@ -419,6 +443,18 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     # From spawning the first process to the mission running (monotonic: one clock per host).
     result["startup_s"] = running - started if running is not None else None
     return RunOutcome(spec, result, summary)
+
+
+def judge_failure(judge: Child) -> str:
+    """Why the judge gave no summary, in its own words: our console scripts end with one
+    ``NAME: error: ...`` line; a signal or a traceback is a crash."""
+    code = judge.returncode
+    if code is not None and code < 0:
+        return f"{judge.name} crashed ({signal.Signals(-code).name})"
+    said = [line for line in judge.tail(20).splitlines() if ": error: " in line]
+    if said:
+        return f"{judge.name} failed: {said[-1].split(': error: ', 1)[1]}"
+    return f"{judge.name} crashed (exit {code})"
 
 
 def build_result(

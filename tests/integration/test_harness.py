@@ -137,12 +137,14 @@ def test_sixteen_robots(tmp_path: Path, namespace: str) -> None:
 
 def test_a_stale_summary_is_never_read_as_this_runs_outcome(tmp_path: Path) -> None:
     """An --out reused (as make demo does) keeps an old sim.json; a simulator that fails at
-    once must give an aborted run with its error, never the old outcome."""
+    once (here: a measured field it cannot read, which only the simulator reads) must give
+    an aborted run with its error, never the old outcome."""
+    (tmp_path / "field.csv").write_text("x,y,spl\n0,0,loud\n")
     config = write_mission(
         tmp_path / "mission.toml",
-        robots=16,
-        cases=(("A", "random", (0.1, 0.1)),),
-        extra="[arena]\nx_min = -0.2\nx_max = 0.2\ny_min = -0.2\ny_max = 0.2\n",
+        robots=2,
+        cases=(("A", (0.0, 0.0), (0.85, 0.85)),),
+        extra='[source]\nkind = "measured"\nmeasured_csv = "field.csv"\n',
     )
     out = tmp_path / "out"
     run_dir = out / "runs" / "A-random-walk-clean-r0"
@@ -156,5 +158,6 @@ def test_a_stale_summary_is_never_read_as_this_runs_outcome(tmp_path: Path) -> N
     [result] = read_json(out / "results.json")
     assert result["outcome"] == "aborted"
     assert not result["success"]
-    assert "swarm-sim crashed" in result["reason"]
-    assert "cannot place 16 robots" in (run_dir / "sim.log").read_text()
+    assert result["reason"].startswith("swarm-sim failed: source.measured_csv: ")
+    assert "not a number in '0,0,loud'" in result["reason"]
+    assert not (run_dir / "sim.json").exists()
