@@ -1,5 +1,6 @@
 #!/bin/sh
-# Make the lab's certificate authority and one certificate per host, for mutual TLS with
+# Make the lab's certificate authority, one certificate per host, and the router's
+# configuration with per-certificate access rules, for mutual TLS with
 # zenoh-tls-router.json5 and zenoh-tls-client.json5 (docs/security.md).
 #
 #   deploy/make-lab-certs.sh OUT_DIR ROUTER_NAMES CN [CN ...]
@@ -10,15 +11,23 @@
 # ROUTER_NAMES  the router's hostnames and addresses, comma-separated, exactly as the
 #               clients' endpoints name it (tls/ROUTER_HOST:7447), e.g. router.lab,192.168.10.2
 # CN            one common name per client host; the router's access rules grant by it:
-#               agent-0 .. agent-3, epuck-bridge, mocap-bridge, supervisor, observer, sim
+#               agent-N (robot N's agent only), epuck-bridge, mocap-bridge, supervisor,
+#               sim, observer or observer-NAME
 #
 # For each host it writes OUT_DIR/NAME/{ca.pem,host.pem,host.key} (NAME is "router" or the
 # CN): copy that folder to /etc/swarm-search/tls/ on the host. DAYS (default 365) sets how
 # long host certificates are valid, CA_DAYS (default 3650) the CA's.
+#
+# Then, with python3, it writes OUT_DIR/router/zenoh-tls-router.json5 for every CN issued
+# into OUT_DIR so far (deploy/make-router-config.py --certs OUT_DIR): install it as
+# /etc/swarm-search/zenoh-tls-router.json5 on the router host. It listens on the first
+# address of ROUTER_NAMES (else its first name) and grants rights in the namespace
+# SWARM_NAMESPACE (default lab), the bridges for the robots of the agent-N certificates
+# unless EPUCK_ROBOTS or MOCAP_ROBOTS (e.g. 0-3 or 0,2) say otherwise.
 set -eu
 
 if [ $# -lt 2 ]; then
-    sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//' >&2
+    awk 'NR > 1 && !/^#/ { exit } NR > 1 { sub(/^# ?/, ""); print }' "$0" >&2
     exit 2
 fi
 out=$1
@@ -66,13 +75,16 @@ issue() {
 
 # The router's names go into its subjectAltName: IP addresses as IP:, the rest as DNS:.
 alt=""
+listen=""
+first_name=""
 old_ifs=$IFS
 IFS=,
 for name in $router_names; do
     case $name in
         *[!0-9.]*) entry="DNS:$name" ;;
-        *) entry="IP:$name" ;;
+        *) entry="IP:$name"; listen=${listen:-$name} ;;
     esac
+    first_name=${first_name:-$name}
     alt=${alt:+$alt,}$entry
 done
 IFS=$old_ifs
@@ -84,3 +96,16 @@ for cn in "$@"; do
     esac
     issue "$cn" "$cn" "DNS:$cn"
 done
+
+# The router's rules, for every CN issued so far (this run's and earlier ones).
+if command -v python3 >/dev/null 2>&1; then
+    set -- --certs "$out" --namespace "${SWARM_NAMESPACE:-lab}" --listen "${listen:-$first_name}" \
+        --out "$out/router/zenoh-tls-router.json5"
+    [ -n "${EPUCK_ROBOTS:-}" ] && set -- "$@" --epuck-robots "$EPUCK_ROBOTS"
+    [ -n "${MOCAP_ROBOTS:-}" ] && set -- "$@" --mocap-robots "$MOCAP_ROBOTS"
+    python3 "$(dirname "$0")/make-router-config.py" "$@"
+    chmod 644 "$out/router/zenoh-tls-router.json5"
+    echo "router rules: $out/router/zenoh-tls-router.json5 (install as /etc/swarm-search/zenoh-tls-router.json5)"
+else
+    echo "no python3: make the router's rules with deploy/make-router-config.py --certs $out" >&2
+fi

@@ -1,8 +1,9 @@
 """Mutual TLS and access control with the shipped deploy files, on loopback.
 
 Every test makes its own CA and host certificates (``certs.py``), starts the router of
-``deploy/zenoh-tls-router.json5`` in this process on a free port, and gives each host a
-``deploy/zenoh-tls-client.json5`` with only its paths and endpoint changed. Negative results
+``deploy/zenoh-tls-router.json5`` in this process on a free port, its rules moved to the
+test's own namespace, and gives each host a ``deploy/zenoh-tls-client.json5`` with only
+its paths and endpoint changed. Negative results
 (a message that must not arrive) are judged after positive ones sent later have arrived,
 plus a short grace period, since Zenoh never reports a message it dropped.
 """
@@ -11,28 +12,37 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pytest
 import zenoh
-from certs import DEPLOY, CertificateAuthority, deploy_config
+from certs import (
+    ARRIVE_S,
+    DEPLOY,
+    GRACE_S,
+    CertificateAuthority,
+    Lab,
+    deploy_config,
+    subscribe,
+    until_heard,
+)
 from helpers import Processes, script, wait_for, write_mission
 from mcap.reader import make_reader
 
 from swarm_agent.protocol import Cmd, Keys, MissionState, ObsBatch, encode
 from swarm_agent.transport import add_zenoh_arguments, use_small_runtime, zenoh_config
 
-ROLES = ("agent-0", "agent-1", "epuck-bridge", "mocap-bridge", "supervisor", "sim", "observer")
-ARRIVE_S = 10.0
-GRACE_S = 0.5
-# What each role's certificate lets it publish under the shipped access rules.
+# What each role's certificate lets it publish under the shipped access rules, on the
+# robot of ROBOT_OF: all within robots 0-3, which the bridges and the simulator serve, and
+# only agent-0's is robot 0, the one robot agent-0 may publish for (test_security_per_robot
+# tries the others).
 ALLOWED = {
     "agent-0": {"cmd", "obs", "plan", "belief", "alive"},
     "epuck-bridge": {"mic", "wheels", "battery", "proximity", "link"},
@@ -41,121 +51,27 @@ ALLOWED = {
     "sim": {"pose", "mic", "mission", "clock"},
     "observer": set(),
 }
+ROBOT_OF = {
+    "agent-0": 0,
+    "epuck-bridge": 1,
+    "mocap-bridge": 2,
+    "supervisor": 3,
+    "sim": 3,
+    "observer": 1,
+}
 ROBOT_LEAVES = (
     "pose", "mic", "cmd", "obs", "plan", "belief", "wheels", "battery", "proximity", "link",
     "tracking",
 )  # fmt: skip
 
 
-class Heard:
-    """Everything a subscriber got: (key, payload), in arrival order."""
-
-    def __init__(self) -> None:
-        self.items: list[tuple[str, bytes]] = []
-        self.lock = threading.Lock()
-
-    def __call__(self, sample: zenoh.Sample) -> None:
-        with self.lock:
-            self.items.append((str(sample.key_expr), sample.payload.to_bytes()))
-
-    def topics(self) -> set[str]:
-        with self.lock:
-            return {key for key, _ in self.items}
-
-    def payloads(self, key: str) -> list[bytes]:
-        with self.lock:
-            return [payload for k, payload in self.items if k == key]
-
-    def wait_for(self, key: str, payload: bytes | None = None, timeout: float = ARRIVE_S) -> bool:
-        def arrived() -> bool:
-            return key in self.topics() and (payload is None or payload in self.payloads(key))
-
-        return bool(wait_for(arrived, timeout))
-
-
-@dataclass
-class Lab:
-    """A lab CA, the TLS router with the deploy ACL, and certified hosts on loopback."""
-
-    directory: Path
-    port: int
-    ca: CertificateAuthority
-    router: zenoh.Session
-    sessions: list[zenoh.Session] = field(default_factory=list)
-
-    @property
-    def endpoint(self) -> str:
-        return f"localhost:{self.port}"
-
-    def certificate(self, name: str, *, ca: CertificateAuthority | None = None) -> Path:
-        """A host folder with ``name``'s certificate, signed by ``ca`` (default: the lab's)."""
-        folder = self.directory / (name if ca is None else f"{name}-{ca.name.replace(' ', '-')}")
-        if not (folder / "host.pem").exists():
-            (ca or self.ca).host(folder, name)
-            if ca is not None:  # an outsider still trusts the lab's CA for the router
-                shutil.copy(self.directory / "router" / "ca.pem", folder / "ca.pem")
-        return folder
-
-    def client_file(self, name: str, *, ca: CertificateAuthority | None = None) -> Path:
-        """``deploy/zenoh-tls-client.json5`` for the host ``name``."""
-        folder = self.certificate(name, ca=ca)
-        return deploy_config(
-            "zenoh-tls-client.json5", folder / "zenoh.json5", tls_dir=folder, endpoint=self.endpoint
-        )
-
-    def client_config(self, name: str, *, ca: CertificateAuthority | None = None) -> zenoh.Config:
-        conf = zenoh.Config.from_file(str(self.client_file(name, ca=ca)))
-        conf.insert_json5("connect/timeout_ms", "2000")  # fail fast, not in the lab's 10 s
-        return conf
-
-    def open(self, name: str) -> zenoh.Session:
-        session = zenoh.open(self.client_config(name))
-        self.sessions.append(session)
-        return session
-
-    def close(self) -> None:
-        for session in [*self.sessions, self.router]:
-            session.close()
-
-
 @pytest.fixture
-def lab(tmp_path: Path, free_port: Callable[[], int]) -> Iterator[Lab]:
-    use_small_runtime()
-    ca = CertificateAuthority.create()
-    tls = tmp_path / "tls"
-    router_dir = ca.host(
-        tls / "router", "router", dns_names=("localhost",), ip_addresses=("127.0.0.1",)
-    )
-    port = free_port()
-    router_file = deploy_config(
-        "zenoh-tls-router.json5",
-        router_dir / "zenoh.json5",
-        tls_dir=router_dir,
-        endpoint=f"127.0.0.1:{port}",
-    )
-    router = zenoh.open(zenoh.Config.from_file(str(router_file)))
-    lab = Lab(tls, port, ca, router)
+def lab(tmp_path: Path, free_port: Callable[[], int], namespace: str) -> Iterator[Lab]:
+    lab = Lab.start(tmp_path / "tls", free_port(), namespace)
     try:
         yield lab
     finally:
         lab.close()
-
-
-def _subscribe(session: zenoh.Session, key: str) -> Heard:
-    heard = Heard()
-    session.declare_subscriber(key, heard)
-    return heard
-
-
-def _until_heard(heard: Heard, send: Callable[[], None], key: str) -> bool:
-    """Send again and again until ``heard`` has ``key``: subscriptions take a moment to
-    reach the router, and a put before that goes nowhere."""
-    deadline = time.monotonic() + ARRIVE_S
-    while time.monotonic() < deadline:
-        send()
-        if heard.wait_for(key, timeout=0.1):
-            return True
-    return False
 
 
 # -- who may connect -----------------------------------------------------------------------------
@@ -207,7 +123,7 @@ def test_the_client_file_refuses_plain_tcp_even_when_asked_for_it(
 
 def test_a_peer_with_a_foreign_certificate_hears_nothing_and_is_not_heard(lab: Lab) -> None:
     """A peer does not give up when its link fails: it runs on, cut off."""
-    namespace = "foreign"
+    namespace = lab.namespace
     keys = Keys(namespace)
     conf = lab.client_config("agent-0", ca=CertificateAuthority.create("other CA"))
     conf.insert_json5("mode", '"peer"')
@@ -216,12 +132,12 @@ def test_a_peer_with_a_foreign_certificate_hears_nothing_and_is_not_heard(lab: L
     conf.insert_json5("listen/endpoints", "[]")
     outsider = zenoh.open(conf)
     lab.sessions.append(outsider)
-    outsider_heard = _subscribe(outsider, f"swarm/{namespace}/**")
-    observer_heard = _subscribe(lab.open("observer"), f"swarm/{namespace}/**")
+    outsider_heard = subscribe(outsider, f"swarm/{namespace}/**")
+    observer_heard = subscribe(lab.open("observer"), f"swarm/{namespace}/**")
     agent = lab.open("agent-1")
 
     outsider.put(keys.cmd(0), b"outsider")
-    assert _until_heard(observer_heard, lambda: agent.put(keys.cmd(1), b"agent"), keys.cmd(1))
+    assert until_heard(observer_heard, lambda: agent.put(keys.cmd(1), b"agent"), keys.cmd(1))
     outsider.put(keys.cmd(0), b"outsider")
     time.sleep(GRACE_S)
     assert keys.cmd(0) not in observer_heard.topics()
@@ -231,15 +147,15 @@ def test_a_peer_with_a_foreign_certificate_hears_nothing_and_is_not_heard(lab: L
 
 def test_a_lab_certificate_the_rules_do_not_name_gets_nothing_through(lab: Lab) -> None:
     """Signed by the lab's CA but not in any subject: the link opens, default deny does the rest."""
-    keys = Keys("stranger")
+    keys = Keys(lab.namespace)
     stranger = lab.open("stranger")
     assert stranger.info.routers_zid() == [lab.router.info.zid()]
-    stranger_heard = _subscribe(stranger, "swarm/stranger/**")
-    observer_heard = _subscribe(lab.open("observer"), "swarm/stranger/**")
+    stranger_heard = subscribe(stranger, keys.everything)
+    observer_heard = subscribe(lab.open("observer"), keys.everything)
     agent = lab.open("agent-0")
 
     stranger.put(keys.cmd(3), b"stranger")
-    assert _until_heard(observer_heard, lambda: agent.put(keys.cmd(0), b"agent"), keys.cmd(0))
+    assert until_heard(observer_heard, lambda: agent.put(keys.cmd(0), b"agent"), keys.cmd(0))
     stranger.put(keys.cmd(3), b"stranger")
     time.sleep(GRACE_S)
     assert keys.cmd(3) not in observer_heard.topics()
@@ -251,15 +167,15 @@ def test_a_lab_certificate_the_rules_do_not_name_gets_nothing_through(lab: Lab) 
 
 def test_an_observer_cannot_command_a_robot_but_an_agent_can(lab: Lab, namespace: str) -> None:
     keys = Keys(namespace)
-    bridge_heard = _subscribe(lab.open("epuck-bridge"), keys.cmd("*"))
+    bridge_heard = subscribe(lab.open("epuck-bridge"), keys.cmd("*"))
     observer = lab.open("observer")
-    observer_heard = _subscribe(observer, keys.cmd("*"))
+    observer_heard = subscribe(observer, keys.cmd("*"))
     agent = lab.open("agent-0")
     spoof = encode(Cmd(t=0.0, v=0.5, omega=0.0))
 
     observer.put(keys.cmd(1), spoof)
     # The agent's command reaches the bridge, and the observer's link is up and routed:
-    assert _until_heard(bridge_heard, lambda: agent.put(keys.cmd(0), b"agent"), keys.cmd(0))
+    assert until_heard(bridge_heard, lambda: agent.put(keys.cmd(0), b"agent"), keys.cmd(0))
     assert observer_heard.wait_for(keys.cmd(0))
     for _ in range(5):
         observer.put(keys.cmd(1), spoof)
@@ -278,7 +194,7 @@ def test_every_role_publishes_exactly_its_own_keys(lab: Lab, namespace: str) -> 
     """Each role puts on every key of a mission; an observer hears what the rules allow."""
     keys = Keys(namespace)
     observer = lab.open("observer")
-    heard = _subscribe(observer, f"swarm/{namespace}/**")
+    heard = subscribe(observer, f"swarm/{namespace}/**")
     tokens: set[str] = set()
     tokens_lock = threading.Lock()
 
@@ -287,7 +203,7 @@ def test_every_role_publishes_exactly_its_own_keys(lab: Lab, namespace: str) -> 
             tokens.add(str(sample.key_expr))
 
     observer.liveliness().declare_subscriber(keys.alive("*"), on_token)
-    robot = {role: index for index, role in enumerate(ALLOWED)}  # one robot id per role
+    robot = ROBOT_OF
     publishers = {role: lab.open(role) for role in ALLOWED}
     kept: list[Any] = []
     for role, session in publishers.items():
@@ -329,7 +245,7 @@ def test_an_observer_hears_the_whole_mission_and_the_agents_liveliness(
 ) -> None:
     keys = Keys(namespace)
     observer = lab.open("observer")
-    heard = _subscribe(observer, f"swarm/{namespace}/**")
+    heard = subscribe(observer, f"swarm/{namespace}/**")
     agent = lab.open("agent-0")
     token = agent.liveliness().declare_token(keys.alive(0))
     sends = {
@@ -344,7 +260,7 @@ def test_an_observer_hears_the_whole_mission_and_the_agents_liveliness(
         for key, (session, payload) in sends.items():
             session.put(key, payload)
 
-    assert _until_heard(heard, send_all, keys.mission)
+    assert until_heard(heard, send_all, keys.mission)
     assert wait_for(lambda: set(sends) <= heard.topics(), ARRIVE_S), heard.topics()
     # A liveliness query, as LeaveCheck asks whether an agent is still there:
     replies = observer.liveliness().get(keys.alive("*"), timeout=5.0)
@@ -430,24 +346,26 @@ def test_a_mission_runs_over_mutual_tls_and_an_observer_cannot_disturb_it(
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="no openssl")
-def test_the_lab_certificate_script_makes_certificates_the_router_accepts(
+def test_the_lab_certificate_script_makes_certificates_and_rules_the_router_accepts(
     tmp_path: Path, free_port: Callable[[], int], namespace: str
 ) -> None:
+    """make-lab-certs.sh also writes the router's rules, for the CNs it issued and the
+    namespace asked for: they let agent-0 command robot 0 and no other robot."""
     out = tmp_path / "lab-certs"
     made = subprocess.run(
         [str(DEPLOY / "make-lab-certs.sh"), str(out), "localhost,127.0.0.1", "agent-0", "observer"],
         capture_output=True, text=True, timeout=60, check=False,
+        env={**os.environ, "SWARM_NAMESPACE": namespace},
     )  # fmt: skip
     assert made.returncode == 0, made.stderr
     assert (out / "router" / "host.pem").exists() and (out / "observer" / "host.key").exists()
     assert oct((out / "agent-0" / "host.key").stat().st_mode & 0o777) == "0o600"
+    rules = out / "router" / "zenoh-tls-router.json5"
+    assert '"tls/127.0.0.1:7447"' in rules.read_text()  # the router's address, not 0.0.0.0
     use_small_runtime()
     port = free_port()
     router_file = deploy_config(
-        "zenoh-tls-router.json5",
-        tmp_path / "router.json5",
-        tls_dir=out / "router",
-        endpoint=f"127.0.0.1:{port}",
+        rules, tmp_path / "router.json5", tls_dir=out / "router", endpoint=f"127.0.0.1:{port}"
     )
 
     def client(name: str) -> zenoh.Session:
@@ -461,9 +379,15 @@ def test_the_lab_certificate_script_makes_certificates_the_router_accepts(
 
     keys = Keys(namespace)
     with zenoh.open(zenoh.Config.from_file(str(router_file))), client("observer") as observer:
-        heard = _subscribe(observer, keys.cmd("*"))
+        heard = subscribe(observer, keys.cmd("*"))
         with client("agent-0") as agent:
-            assert _until_heard(heard, lambda: agent.put(keys.cmd(0), b"go"), keys.cmd(0))
+            agent.put(keys.cmd(1), b"not mine")
+            assert until_heard(heard, lambda: agent.put(keys.cmd(0), b"go"), keys.cmd(0))
+            agent.put(keys.cmd(1), b"not mine")
+            agent.put(keys.cmd(0), b"after")
+            assert heard.wait_for(keys.cmd(0), b"after")
+            time.sleep(GRACE_S)
+            assert keys.cmd(1) not in heard.topics()
 
 
 def test_only_agents_answer_history_queries(lab: Lab, namespace: str) -> None:
