@@ -1,7 +1,9 @@
 """Faults a test run can inject, and the network faults any process can apply to its inputs.
 
-One syntax everywhere (``swarm-mission run --fault``, ``mission.faults``, and the
-``--net-fault`` option of ``swarm-agent`` and ``swarm-sim``):
+One grammar for every fault of every program, ``KIND:TARGET[=VALUE][@START[+DURATION]]``
+(``split_fault``); each program takes the kinds it can inject. Here, for
+``swarm-mission run --fault``, ``mission.faults`` and the ``--net-fault`` option of
+``swarm-agent`` and ``swarm-sim``:
 
 * ``kill:ROBOT@T``, ``stop:ROBOT@T``, ``restart:ROBOT@T``: SIGKILL, SIGSTOP or start
   again (killing it first if it runs) robot ROBOT's agent at mission time T seconds;
@@ -9,6 +11,10 @@ One syntax everywhere (``swarm-mission run --fault``, ``mission.faults``, and th
 * ``kill:bridge@T``, ``stop:bridge@T``: the same to the e-puck bridge (fake-epuck runs);
 * ``drop:KEY=P``: lose a fraction P (0..1) of the messages on KEY;
 * ``delay:KEY=MS``: deliver every message on KEY MS milliseconds late.
+
+``swarm-fake-epuck --fault`` takes ``garbage|truncate|silent|close:ROBOT@START[+DURATION]``
+and ``swarm-mocap-bridge --fault`` ``occlude:BODY@START[+DURATION]``, parsed by the same
+``split_fault``.
 
 KEY is one of ``obs``, ``plan``, ``pose``, ``mic`` (received by agents) or ``cmd``
 (received by the simulator). Network faults act where a message is received, after Zenoh
@@ -29,7 +35,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from swarm_agent.errors import ConfigError
+from swarm_agent.errors import ConfigError, SwarmSearchError
 
 ProcessAction = Literal["kill", "stop", "restart"]
 LinkAction = Literal["drop", "delay"]
@@ -49,8 +55,67 @@ def _exact(value: float) -> str:
     return short if float(short) == value else repr(value)
 
 
-class FaultSyntaxError(ValueError):
-    """A fault that cannot be parsed; the message says what was expected."""
+class FaultSyntaxError(SwarmSearchError, ValueError):
+    """A fault that cannot be parsed; the message names the fault and what was expected."""
+
+
+GRAMMAR = "KIND:TARGET[=VALUE][@START[+DURATION]]"
+
+
+@dataclass(frozen=True)
+class FaultParts:
+    """A fault's text cut into the parts of ``GRAMMAR``; None where a part is absent."""
+
+    text: str
+    kind: str
+    target: str
+    value: str | None
+    start: str | None
+    duration: str | None
+
+    def start_s(self, since: str = "mission time") -> float:
+        """START in seconds: required, finite, not negative."""
+        if self.start is None:
+            raise FaultSyntaxError(f"{self.text!r}: missing @START ({since}, in seconds)")
+        start = _number(self.start, "time", self.text)
+        if start < 0:
+            raise FaultSyntaxError(f"{self.text!r}: time must be >= 0")
+        return start
+
+    def duration_s(self) -> float | None:
+        """+DURATION in seconds if given: finite and positive."""
+        if self.duration is None:
+            return None
+        duration = _number(self.duration, "duration", self.text)
+        if duration <= 0:
+            raise FaultSyntaxError(f"{self.text!r}: the duration must be positive")
+        return duration
+
+    def refuse(self, part: str, why: str) -> None:
+        """A part this kind does not take (``=VALUE``, ``@START``, ``+DURATION``)."""
+        given = {"=VALUE": self.value, "@START": self.start, "+DURATION": self.duration}
+        if given[part] is not None:
+            raise FaultSyntaxError(f"{self.text!r}: {self.kind} takes no {part}: {why}")
+
+
+def split_fault(text: str, usage: str = f"expected {GRAMMAR}") -> FaultParts:
+    """The parts of one fault; ``FaultSyntaxError`` (the fault, then ``usage``) if it has
+    no ``KIND:TARGET``."""
+    fault = text.strip()
+    kind, sep, rest = fault.partition(":")
+    if not sep or not rest:
+        raise FaultSyntaxError(f"{fault!r}: {usage}")
+    head, at, when = rest.partition("@")
+    target, eq, value = head.partition("=")
+    start, plus, duration = when.partition("+")
+    return FaultParts(
+        text=fault,
+        kind=kind,
+        target=target,
+        value=value if eq else None,
+        start=start if at else None,
+        duration=duration if at and plus else None,
+    )
 
 
 @dataclass(frozen=True)
@@ -98,37 +163,34 @@ def _number(text: str, what: str, fault: str) -> float:
 
 def parse_fault(text: str) -> Fault:
     """One fault from its text form; ``FaultSyntaxError`` names what is wrong."""
-    fault = text.strip()
-    action, sep, rest = fault.partition(":")
-    if not sep or not rest:
-        raise FaultSyntaxError(f"{fault!r}: {_USAGE}")
+    parts = split_fault(text, _USAGE)
+    fault, action, target_text = parts.text, parts.kind, parts.target
     if action in ("kill", "stop", "restart"):
-        target_text, at, time_text = rest.partition("@")
-        if not at:
-            raise FaultSyntaxError(f"{fault!r}: missing @T (mission time in seconds)")
-        at_s = _number(time_text, "time", fault)
-        if at_s < 0:
-            raise FaultSyntaxError(f"{fault!r}: time must be >= 0")
+        at_s = parts.start_s()
+        parts.refuse("+DURATION", "it happens once")
         if target_text in (SIM_TARGET, BRIDGE_TARGET):
             if action == "restart":
                 raise FaultSyntaxError(f"{fault!r}: only an agent can be restarted mid-run")
+            parts.refuse("=VALUE", "it names a process")
             return ProcessFault(action, target_text, at_s)  # type: ignore[arg-type]
         if not (target_text.isascii() and target_text.isdigit()):
             raise FaultSyntaxError(
                 f"{fault!r}: target {target_text!r} is not a robot id, sim or bridge"
             )
+        parts.refuse("=VALUE", "it names a process")
         return ProcessFault(action, int(target_text), at_s)  # type: ignore[arg-type]
     if action in ("drop", "delay"):
-        key, eq, value_text = rest.partition("=")
-        if not eq:
+        if parts.value is None:
             raise FaultSyntaxError(f"{fault!r}: missing ={'P' if action == 'drop' else 'MS'}")
+        key = target_text
         if key not in LINK_KEYS:
             raise FaultSyntaxError(f"{fault!r}: key {key!r} is not one of {', '.join(LINK_KEYS)}")
-        value = _number(value_text, "value", fault)
+        value = _number(parts.value, "value", fault)
         if action == "drop" and not 0.0 <= value <= 1.0:
             raise FaultSyntaxError(f"{fault!r}: a drop fraction must be within 0..1")
         if action == "delay" and not 0.0 <= value <= MAX_DELAY_MS:
             raise FaultSyntaxError(f"{fault!r}: a delay must be within 0..{MAX_DELAY_MS:g} ms")
+        parts.refuse("@START", "it acts on every message of the run")
         return LinkFault(action, key, value)  # type: ignore[arg-type]
     raise FaultSyntaxError(f"{fault!r}: unknown fault {action!r}; {_USAGE}")
 

@@ -13,6 +13,7 @@ import struct
 from dataclasses import dataclass, field
 
 from swarm_agent.epuck import MAX_STEPS_PER_S, MIC_MAX_AMPLITUDE
+from swarm_agent.errors import SwarmSearchError
 
 COMMAND_START = 0x80
 COMMAND_SIZE = 21
@@ -49,7 +50,7 @@ OFFSET_TOF, OFFSET_MICS, OFFSET_ENCODERS, OFFSET_BATTERY = 69, 71, 79, 83
 OFFSET_SELECTOR, OFFSET_BUTTON = 89, 102
 
 
-class ProtocolError(ValueError):
+class ProtocolError(SwarmSearchError, ValueError):
     """Bytes from the robot that cannot be a reply: the link must be resynchronised."""
 
 

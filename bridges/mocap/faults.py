@@ -3,14 +3,11 @@ backend (or a test) can exercise tracking loss and recovery without a real occlu
 
 from __future__ import annotations
 
-import math
-import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 from bridges.mocap.tracking import BodyFrame
-
-_OCCLUDE_RE = re.compile(r"^occlude:(?P<name>[^@]+)@(?P<start>[^+]+)(?:\+(?P<duration>.+))?$")
+from swarm_agent.faults import FaultSyntaxError, split_fault
 
 
 @dataclass(frozen=True)
@@ -29,20 +26,14 @@ class Occlusion:
 
 
 def parse_fault(text: str) -> Occlusion:
-    """``occlude:NAME@START[+DURATION]`` (seconds); raises ``ValueError`` naming the problem."""
-    match = _OCCLUDE_RE.match(text.strip())
-    if not match:
-        raise ValueError(f"{text!r} is not occlude:NAME@START[+DURATION]")
-    try:
-        start = float(match.group("start"))
-        duration = float(match.group("duration")) if match.group("duration") else None
-    except ValueError:
-        raise ValueError(f"{text!r}: START and DURATION must be seconds") from None
-    if not math.isfinite(start) or start < 0:
-        raise ValueError(f"{text!r}: START must be a non-negative number of seconds")
-    if duration is not None and (not math.isfinite(duration) or duration <= 0):
-        raise ValueError(f"{text!r}: DURATION must be a positive number of seconds")
-    return Occlusion(match.group("name"), start, duration)
+    """``occlude:BODY@START[+DURATION]`` (seconds; the grammar of
+    ``swarm_agent.faults.split_fault``); ``FaultSyntaxError`` names the problem."""
+    usage = "expected occlude:BODY@START[+DURATION]"
+    parts = split_fault(text, usage)
+    if parts.kind != "occlude":
+        raise FaultSyntaxError(f"{parts.text!r}: unknown fault {parts.kind!r}; {usage}")
+    parts.refuse("=VALUE", "a body is hidden, it takes no value")
+    return Occlusion(parts.target, parts.start_s("time since the first frame"), parts.duration_s())
 
 
 class FaultFilter:

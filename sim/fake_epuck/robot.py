@@ -31,6 +31,7 @@ from bridges.epuck.protocol import (
 from sim.world import World
 from swarm_agent import epuck
 from swarm_agent.errors import ConfigError
+from swarm_agent.faults import FaultSyntaxError, split_fault
 from swarm_agent.navigation import wrap_angle
 
 log = logging.getLogger("fake-epuck")
@@ -75,26 +76,22 @@ class Fault:
 
 
 def parse_fault(text: str) -> Fault:
-    """``KIND:ROBOT@START[+DURATION]``, e.g. ``silent:1@5+2``; a bad one names ``--fault``."""
-    usage = f"{text!r} is not KIND:ROBOT@START[+DURATION] with KIND in {', '.join(FAULT_KINDS)}"
-    kind, sep, rest = text.partition(":")
-    robot_text, at, when = rest.partition("@")
-    if not sep or not at or kind not in FAULT_KINDS:
-        raise ConfigError("--fault", usage)
-    start_text, plus, duration_text = when.partition("+")
+    """``KIND:ROBOT@START[+DURATION]``, e.g. ``silent:1@5+2`` (the grammar of
+    ``swarm_agent.faults.split_fault``); a bad one names ``--fault``."""
+    usage = f"expected KIND:ROBOT@START[+DURATION] with KIND one of {', '.join(FAULT_KINDS)}"
     try:
-        robot = int(robot_text)
-        start = float(start_text)
-        duration = float(duration_text) if plus else None
-    except ValueError:
-        raise ConfigError("--fault", usage) from None
-    if robot < 0 or not math.isfinite(start) or start < 0:
-        raise ConfigError("--fault", f"{text!r}: robot and start must be >= 0")
-    if duration is not None and not (math.isfinite(duration) and duration > 0):
-        raise ConfigError("--fault", f"{text!r}: the duration must be positive")
-    if kind == "close" and duration is not None:
-        raise ConfigError("--fault", f"{text!r}: close happens once and takes no duration")
-    return Fault(cast(FaultKind, kind), robot, start, duration)
+        parts = split_fault(text, usage)
+        if parts.kind not in FAULT_KINDS:
+            raise FaultSyntaxError(f"{parts.text!r}: unknown fault {parts.kind!r}; {usage}")
+        if not (parts.target.isascii() and parts.target.isdigit()):
+            raise FaultSyntaxError(f"{parts.text!r}: robot {parts.target!r} is not a robot id")
+        parts.refuse("=VALUE", "a robot misbehaves, it takes no value")
+        start, duration = parts.start_s("time since the fake started"), parts.duration_s()
+        if parts.kind == "close":
+            parts.refuse("+DURATION", "close happens once")
+    except FaultSyntaxError as error:
+        raise ConfigError("--fault", str(error)) from None
+    return Fault(cast(FaultKind, parts.kind), int(parts.target), start, duration)
 
 
 def clamp_steps(speed: int) -> int:

@@ -13,10 +13,11 @@ from mcap.reader import make_reader
 
 from sim.recording.schemas import LIVELINESS_LEAF, leaf_of
 from sim.recording.writer import MESSAGE_ENCODING, METADATA_NAME
+from swarm_agent.errors import SwarmSearchError
 from swarm_agent.protocol import MESSAGE_TYPES, Belief, Keys, Message, MissionState, Pose
 
 
-class RecordingError(ValueError):
+class RecordingError(SwarmSearchError, ValueError):
     """The file is not a recording this package can read."""
 
 

@@ -3,6 +3,7 @@ process applies to what it receives: drops and delays."""
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -11,7 +12,7 @@ import pytest
 
 from sim.harness.faults import parse_run_faults
 from swarm_agent.config import parse_mission
-from swarm_agent.errors import ConfigError
+from swarm_agent.errors import ConfigError, SwarmSearchError
 from swarm_agent.faults import (
     AGENT_KEYS,
     SIM_KEYS,
@@ -109,7 +110,7 @@ def test_parse_faults_keeps_the_order() -> None:
         ("explode:1@5", "unknown fault 'explode'"),
         ("KILL:1@5", "unknown fault 'KILL'"),
         ("restart:sim@5", "can be restarted"),
-        ("kill:1", "missing @T"),
+        ("kill:1", "missing @START (mission time"),
         ("kill:1@", "is not a number"),
         ("kill:1@soon", "is not a number"),
         ("kill:1@-1", "time must be >= 0"),
@@ -139,7 +140,10 @@ def test_parse_faults_keeps_the_order() -> None:
         ("delay:obs=10001", "within 0..10000 ms"),
         ("delay:obs=inf", "must be finite"),
         ("drop:obs@0.5", "missing =P"),
-        ("kill:1=5", "missing @T"),
+        ("kill:1=5", "missing @START"),
+        ("kill:1@5+2", "kill takes no +DURATION"),
+        ("kill:1=5@3", "kill takes no =VALUE"),
+        ("drop:obs=0.5@3", "drop takes no @START"),
         ("kill:1@5\nkill:2@6", "is not a number"),
     ],
 )
@@ -455,3 +459,25 @@ def test_run_faults_are_checked_against_team_and_backend(
 def test_run_faults_that_fit_the_backend_pass() -> None:
     assert len(parse_run_faults(["kill:bridge@3", "drop:pose=0.1"], 4, "fake-epuck")) == 2
     assert len(parse_run_faults(["kill:sim@3", "drop:cmd=0.1", "restart:3@1"], 4, "sim")) == 3
+
+
+@pytest.mark.parametrize(
+    ("when", "says"),
+    [("", "missing @START"), ("@x", "time 'x' is not a number"), ("@-1", "time must be >= 0"),
+     ("@1+0", "the duration must be positive"), ("@1+inf", "duration must be finite"),
+     ("=3@1", "takes no =VALUE")],
+)  # fmt: skip
+def test_the_fake_epuck_and_the_mocap_bridge_share_the_harness_grammar(
+    when: str, says: str
+) -> None:
+    """KIND:TARGET[=VALUE][@START[+DURATION]] everywhere, parsed once, with one wording."""
+    from bridges.mocap.faults import parse_fault as parse_occlusion  # noqa: PLC0415
+    from sim.fake_epuck.robot import parse_fault as parse_robot_fault  # noqa: PLC0415
+
+    for parse, fault in ((parse_robot_fault, f"silent:1{when}"),
+                         (parse_occlusion, f"occlude:body{when}")):  # fmt: skip
+        with pytest.raises(SwarmSearchError, match=re.escape(says)) as info:
+            parse(fault)
+        assert repr(fault) in str(info.value) and "\n" not in str(info.value)
+    assert parse_robot_fault("silent:1@5+2").duration_s == 2.0
+    assert parse_occlusion("occlude:body@5+2").duration_s == 2.0
