@@ -57,7 +57,7 @@ def test_router_and_client_use_the_fast_lease(name: str) -> None:
 def test_client_connects_to_the_routers_port() -> None:
     router = zenoh.Config.from_file(str(DEPLOY / "zenoh-router.json5"))
     client = zenoh.Config.from_file(str(DEPLOY / "zenoh-client.json5"))
-    assert router.get_json("listen/endpoints") == '["tcp/0.0.0.0:7447"]'
+    assert router.get_json("listen/endpoints") == '["tcp/LAB_ADDRESS:7447"]'
     assert client.get_json("connect/endpoints") == '["tcp/ROUTER_HOST:7447"]'
 
 
@@ -72,7 +72,7 @@ def test_tls_files_use_mutual_tls_and_nothing_else(name: str) -> None:
     assert tls[f"{side}_certificate"] == "/etc/swarm-search/tls/host.pem"
     assert tls[f"{side}_private_key"] == "/etc/swarm-search/tls/host.key"
     endpoints = json.loads(conf.get_json(f"{side}/endpoints"))
-    assert endpoints == (["tls/0.0.0.0:7447"] if side == "listen" else ["tls/ROUTER_HOST:7447"])
+    assert endpoints == (["tls/LAB_ADDRESS:7447"] if side == "listen" else ["tls/ROUTER_HOST:7447"])
     if side == "connect":
         assert tls["verify_name_on_connect"] is True
     assert conf.get_json("scouting/multicast/enabled") == "false"
@@ -118,7 +118,7 @@ def test_only_the_agents_may_send_commands() -> None:
             and any(key.endswith("/cmd") or key.endswith("**") for key in rule["key_exprs"])
             for rule in _granted(subject)
         )
-        assert puts_cmd == (subject == "agents"), subject
+        assert puts_cmd == subject.startswith("agent-"), subject
 
 
 def test_observers_are_denied_every_publication() -> None:
@@ -189,7 +189,7 @@ def test_unit_has_the_sections_and_a_known_command(path: Path) -> None:
     command = shlex.split(service["ExecStart"])
     if path.name == "swarm-router.service":
         assert command[0].endswith("/zenohd")
-        assert command[1:] == ["-c", "/etc/swarm-search/zenoh-router.json5"]
+        assert command[1:] == ["-c", "/etc/swarm-search/zenoh-tls-router.json5"]
         return
     assert command[0].startswith(VENV_BIN)
     assert command[0].removeprefix(VENV_BIN) in SCRIPTS
