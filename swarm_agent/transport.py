@@ -67,7 +67,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+        help="endpoint to listen on, e.g. tcp/192.168.10.5:7447 (repeatable; default: any address)",
     )
     group.add_argument(
         "--zenoh-config", metavar="FILE", help="a Zenoh JSON5 configuration file to start from"

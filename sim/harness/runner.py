@@ -57,6 +57,7 @@ from swarm_agent.transport import zenoh_config
 log = logging.getLogger("swarm_mission")
 
 AGENT_EXIT_GRACE_S = 5.0
+LOOPBACK_LISTEN = "tcp/127.0.0.1:0"  # every process of a run listens on loopback only
 # Every agent gone but the judge still there (a stopped simulator): end the run after this.
 JUDGE_ALONE_S = 3.0
 RECORDER_READY_S = 10.0
@@ -201,6 +202,7 @@ def _fake_lab_commands(
         "--publish-poses",
         "--trace", str(run_dir / "fake-trace.csv"),
         "--connect", endpoint,
+        "--listen", LOOPBACK_LISTEN,
         *zenoh_common,
     ]  # fmt: skip
     bridge = [
@@ -208,6 +210,7 @@ def _fake_lab_commands(
         "--config", str(spec.config),
         *(arg for robot, port in ports.items() for arg in ("--robot", f"{robot}=127.0.0.1:{port}")),
         "--connect", endpoint,
+        "--listen", LOOPBACK_LISTEN,
         *zenoh_common,
     ]  # fmt: skip
     return [
@@ -375,7 +378,7 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
                 "--stats", str(run_dir / f"agent-{robot}.json"),
                 "--connect", endpoint,
                 *recorder_connect,
-                "--listen", "tcp/127.0.0.1:0",
+                "--listen", LOOPBACK_LISTEN,
                 *zenoh_common,
                 *agent_fault_args(faults),
                 *spec.extra_agent_args,
@@ -521,7 +524,7 @@ def _observer_config(endpoint: str, lease: int) -> Any:
         zenoh_config=None,
         mode="peer",
         connect=[endpoint],
-        listen=[],
+        listen=[LOOPBACK_LISTEN],  # the harness stays on loopback (docs/security.md)
         no_multicast=True,
         lease_ms=lease,
     )
