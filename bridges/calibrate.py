@@ -28,6 +28,7 @@ from matplotlib.figure import Figure
 
 from swarm_agent import __version__
 from swarm_agent.calibration import CalibrationFit, fit_calibration
+from swarm_agent.console import console_main
 from swarm_agent.epuck import MIC_MAX_AMPLITUDE
 from swarm_agent.errors import ConfigError
 from swarm_agent.signal import weighted_centre_amplitude
@@ -251,32 +252,29 @@ def _columns(args: argparse.Namespace) -> list[str]:
     return names
 
 
+@console_main(PROG)
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.gain_db is not None and not (math.isfinite(args.gain_db) and args.gain_db > 0):
+        raise ConfigError("--gain-db", "must be a positive number of dB per decade")
+    data = read_measurements(
+        args.csv, amplitude_columns=_columns(args), spl_column=args.spl_column
+    )
     try:
-        if args.gain_db is not None and not (math.isfinite(args.gain_db) and args.gain_db > 0):
-            raise ConfigError("--gain-db", "must be a positive number of dB per decade")
-        data = read_measurements(
-            args.csv, amplitude_columns=_columns(args), spl_column=args.spl_column
+        fit = fit_calibration(
+            data.amplitudes, data.spl, gain_db=args.gain_db, saturated=data.saturated
         )
+    except ValueError as error:
+        raise ConfigError("fit", str(error), source=str(args.csv)) from None
+    try:
+        fit.calibration.save(args.out)
+    except OSError as error:
+        raise ConfigError("--out", f"cannot write {args.out}: {error.strerror}") from None
+    if args.plot is not None:
         try:
-            fit = fit_calibration(
-                data.amplitudes, data.spl, gain_db=args.gain_db, saturated=data.saturated
-            )
-        except ValueError as error:
-            raise ConfigError("fit", str(error), source=str(args.csv)) from None
-        try:
-            fit.calibration.save(args.out)
+            plot(fit, data, args.plot)
         except OSError as error:
-            raise ConfigError("--out", f"cannot write {args.out}: {error.strerror}") from None
-        if args.plot is not None:
-            try:
-                plot(fit, data, args.plot)
-            except OSError as error:
-                raise ConfigError("--plot", f"cannot write {args.plot}: {error.strerror}") from None
-    except ConfigError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+            raise ConfigError("--plot", f"cannot write {args.plot}: {error.strerror}") from None
     for warning in fit.warnings():
         print(f"{PROG}: warning: {warning}", file=sys.stderr)
     print(report(fit, data, args.out))

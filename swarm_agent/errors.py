@@ -4,7 +4,13 @@ from __future__ import annotations
 
 
 class SwarmSearchError(Exception):
-    """Base of every error raised on purpose by swarm-search."""
+    """Base of every error raised on purpose by swarm-search.
+
+    ``exit_code`` is what a console script exits with on it (``console.console_main``):
+    2 for a wrong input, 1 for a failure while running.
+    """
+
+    exit_code = 2
 
 
 class ConfigError(SwarmSearchError):
@@ -20,6 +26,8 @@ class ConfigError(SwarmSearchError):
 
 class OutputError(SwarmSearchError):
     """A file of ours could not be written: a full disk, a read-only folder."""
+
+    exit_code = 1
 
 
 class UnknownAlgorithmError(ConfigError):

@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import ipaddress
 import json
 import logging
 import os
+import re
+import socket
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -34,6 +37,7 @@ from swarm_agent.errors import ConfigError  # noqa: E402
 log = logging.getLogger(__name__)
 
 DEFAULT_NAMESPACE = "lab"
+IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
@@ -85,11 +89,24 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _check_endpoint(endpoint: str) -> str:
-    if "/" not in endpoint:
-        raise ConfigError(
-            "--connect/--listen", f"{endpoint!r} is not an endpoint like tcp/HOST:PORT"
-        )
+def _check_endpoint(endpoint: str, flag: str) -> str:
+    """An endpoint whose host cannot be found is one line naming the flag, at start: Zenoh
+    would only log it (``--connect``, retrying for ever) or fail with its own trace."""
+    protocol, slash, address = endpoint.partition("/")
+    if not slash:
+        raise ConfigError(flag, f"{endpoint!r} is not an endpoint like tcp/HOST:PORT")
+    host, colon, port = address.split("#", 1)[0].rpartition(":")
+    if protocol in IP_PROTOCOLS and colon:
+        host = host.strip("[]")
+        try:
+            ipaddress.ip_address(host)
+        except ValueError:
+            try:
+                socket.getaddrinfo(host, None)
+            except (socket.gaierror, UnicodeError):
+                raise ConfigError(flag, f"{endpoint}: unknown host {host!r}") from None
+        if not (port.isdigit() and int(port) <= 65535):
+            raise ConfigError(flag, f"{endpoint}: {port!r} is not a port")
     return endpoint
 
 
@@ -106,10 +123,10 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         # A configuration file's own mode (client, router) stands unless --mode is given.
         conf.insert_json5("mode", json.dumps(args.mode or "peer"))
     if args.connect:
-        endpoints = [_check_endpoint(e) for e in args.connect]
+        endpoints = [_check_endpoint(e, "--connect") for e in args.connect]
         conf.insert_json5("connect/endpoints", json.dumps(endpoints))
     if args.listen:
-        endpoints = [_check_endpoint(e) for e in args.listen]
+        endpoints = [_check_endpoint(e, "--listen") for e in args.listen]
         conf.insert_json5("listen/endpoints", json.dumps(endpoints))
     if args.no_multicast:
         conf.insert_json5("scouting/multicast/enabled", "false")
@@ -132,8 +149,13 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
     use_small_runtime()
     try:
         return zenoh.open(conf)
-    except Exception as error:
-        raise ConfigError("zenoh", f"cannot open a session: {error}") from None
+    except Exception as error:  # zenoh raises its own ZError type
+        raise ConfigError("zenoh", f"cannot open a session: {_without_sources(error)}") from None
+
+
+def _without_sources(error: Exception) -> str:
+    """Zenoh's message without the Rust source locations it appends (`` at .../x.rs:61.``)."""
+    return re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(error)).strip()
 
 
 _thread_state = threading.local()

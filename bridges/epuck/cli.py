@@ -9,8 +9,8 @@ import sys
 from bridges.epuck.node import EpuckBridge
 from swarm_agent import __version__
 from swarm_agent.config import EpuckBridgeSettings, LabRobot, MissionFile, load_mission, replace
-from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
-from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.console import LEVELS, console_main, setup_logging, stop_on_signals
+from swarm_agent.errors import ConfigError
 from swarm_agent.geofence import Geofence
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
@@ -112,16 +112,13 @@ def resolve(
     return robots, settings, fence
 
 
+@console_main("swarm-epuck-bridge")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "epuck-bridge")
-    try:
-        robots, settings, fence = resolve(args)
-        keys = Keys(args.namespace or DEFAULT_NAMESPACE)
-        conf = zenoh_config(args)
-    except (SwarmSearchError, ValueError) as error:
-        print(f"swarm-epuck-bridge: error: {error}", file=sys.stderr)
-        return 2
+    robots, settings, fence = resolve(args)
+    keys = Keys(args.namespace or DEFAULT_NAMESPACE)
+    conf = zenoh_config(args)
     bridge = EpuckBridge(robots, keys, settings, fence=fence)
     stop_on_signals(bridge.stop, log, "zeroing every robot's motors, then closing the links")
     return bridge.run(conf)

@@ -13,8 +13,8 @@ from bridges.mocap.faults import FaultFilter, Occlusion, parse_fault
 from bridges.mocap.reader import FatalReaderError, ReaderSpec, ReaderSupervisor, where
 from swarm_agent import __version__
 from swarm_agent.config import MOCAP_SYSTEMS, MocapSettings, load_mission
-from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
-from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.console import LEVELS, console_main, setup_logging, stop_on_signals
+from swarm_agent.errors import ConfigError
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
 
@@ -191,16 +191,13 @@ def resolve(args: argparse.Namespace) -> BridgeSettings:
     return BridgeSettings(system, host, bodies, mocap, occlusions, mock_bodies)
 
 
+@console_main(PROG)
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "mocap")
-    try:
-        settings = resolve(args)
-        keys = Keys(args.namespace or DEFAULT_NAMESPACE)
-        conf = zenoh_config(args)
-    except (SwarmSearchError, ValueError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+    settings = resolve(args)
+    keys = Keys(args.namespace or DEFAULT_NAMESPACE)
+    conf = zenoh_config(args)
     from bridges.mocap.node import MocapNode  # noqa: PLC0415 - the node is the heavy part
 
     mocap = settings.mocap
@@ -222,11 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return node.run(conf)
     except FatalReaderError as error:
-        print(f"{PROG}: error: --system {settings.system}: {error}", file=sys.stderr)
-        return 2
-    except SwarmSearchError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        raise ConfigError("--system", f"{settings.system}: {error}") from None
 
 
 if __name__ == "__main__":

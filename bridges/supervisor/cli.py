@@ -11,8 +11,8 @@ from bridges.supervisor.judge import MissionJudge
 from bridges.supervisor.node import Supervisor
 from swarm_agent import __version__
 from swarm_agent.config import MissionFile, load_mission
-from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
-from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.console import LEVELS, console_main, setup_logging, stop_on_signals
+from swarm_agent.errors import ConfigError
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
 
@@ -89,16 +89,13 @@ def resolve(args: argparse.Namespace) -> tuple[MissionFile, MissionJudge, str]:
     return mission, judge, case_name
 
 
+@console_main("swarm-supervisor")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "supervisor")
-    try:
-        mission, judge, case_name = resolve(args)
-        keys = Keys(args.namespace or DEFAULT_NAMESPACE)
-        conf = zenoh_config(args)
-    except (SwarmSearchError, ValueError) as error:
-        print(f"swarm-supervisor: error: {error}", file=sys.stderr)
-        return 2
+    mission, judge, case_name = resolve(args)
+    keys = Keys(args.namespace or DEFAULT_NAMESPACE)
+    conf = zenoh_config(args)
     supervisor = Supervisor(
         judge,
         keys,

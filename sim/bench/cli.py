@@ -19,7 +19,8 @@ from sim.bench.report import NAIVE, format_table, write_json
 from sim.bench.worker import BenchError, measure_in_subprocess
 from swarm_agent import __version__
 from swarm_agent.algorithms import registry
-from swarm_agent.errors import ConfigError, SwarmSearchError, UnknownAlgorithmError
+from swarm_agent.console import console_main
+from swarm_agent.errors import ConfigError, UnknownAlgorithmError
 
 DEFAULT_N = "250,1000,2000,8000,32000"
 DEFAULT_PLANNERS = f"bs-r,bs-p,bayes-swarm,{NAIVE}"
@@ -182,19 +183,9 @@ def run_decision(args: argparse.Namespace) -> int:
     return 0
 
 
+@console_main("swarm-bench")
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return run_decision(args)
-    except BenchError as error:
-        print(f"swarm-bench: error: {error}", file=sys.stderr)
-        return 1
-    except SwarmSearchError as error:
-        print(f"swarm-bench: error: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("swarm-bench: interrupted", file=sys.stderr)
-        return 130
+    return run_decision(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -21,6 +21,8 @@ from swarm_agent.errors import SwarmSearchError
 class BenchError(SwarmSearchError):
     """A measurement failed; the message says which one and why, in one line."""
 
+    exit_code = 1
+
 
 def measure_in_subprocess(planner: str, n: int, *, decisions: int, seed: int) -> DecisionResult:
     """``measure`` in a fresh interpreter; ``BenchError`` if it fails."""

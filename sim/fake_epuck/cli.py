@@ -13,8 +13,8 @@ from sim.fake_epuck.server import FakeFleet, PosePublisher
 from sim.options import add_world_arguments, resolve_world
 from sim.world import World
 from swarm_agent import __version__
-from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
-from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.console import LEVELS, console_main, setup_logging, stop_on_signals
+from swarm_agent.errors import ConfigError
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import (
     DEFAULT_NAMESPACE,
@@ -120,34 +120,34 @@ def check_faults(faults: list[Fault], ports: dict[int, int]) -> None:
             raise ConfigError("--fault", f"robot {fault.robot} is not served here")
 
 
+@console_main("swarm-fake-epuck")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "fake-epuck")
+    mission, case, robots, seed = resolve_world(args)
+    if args.robot and args.robots is None:
+        # Robots named by --robot exist in the world even if the file has fewer.
+        ids = parse_robot_ports(args.robot)
+        robots = max(robots, max(ids) + 1)
+        if robots > 64:
+            raise ConfigError("--robot", "robot ids must be below 64")
+    ports = robot_ports(args, robots)
+    faults = [parse_fault(text) for text in args.fault]
+    check_faults(faults, ports)
+    if args.rate_hz <= 0:
+        raise ConfigError("--rate-hz", "must be positive")
+    if args.pose_hz <= 0:
+        raise ConfigError("--pose-hz", "must be positive")
+    keys = Keys(args.namespace or DEFAULT_NAMESPACE)
+    conf = zenoh_config(args) if args.publish_poses else None
     try:
-        mission, case, robots, seed = resolve_world(args)
-        if args.robot and args.robots is None:
-            # Robots named by --robot exist in the world even if the file has fewer.
-            ids = parse_robot_ports(args.robot)
-            robots = max(robots, max(ids) + 1)
-            if robots > 64:
-                raise ConfigError("--robot", "robot ids must be below 64")
-        ports = robot_ports(args, robots)
-        faults = [parse_fault(text) for text in args.fault]
-        check_faults(faults, ports)
-        if args.rate_hz <= 0:
-            raise ConfigError("--rate-hz", "must be positive")
-        if args.pose_hz <= 0:
-            raise ConfigError("--pose-hz", "must be positive")
-        keys = Keys(args.namespace or DEFAULT_NAMESPACE)
-        conf = zenoh_config(args) if args.publish_poses else None
         world = World(mission, case, robots=robots, seed=seed, judge=False)
-        fleet = FakeFleet(
-            world, ports, host=args.host, faults=faults, rate_hz=args.rate_hz, trace=args.trace
-        )
-        fleet.start()
-    except (SwarmSearchError, ValueError, OSError) as error:
-        print(f"swarm-fake-epuck: error: {error}", file=sys.stderr)
-        return 2
+    except ValueError as error:  # robots that cannot start apart
+        raise ConfigError("--robots", str(error)) from None
+    fleet = FakeFleet(
+        world, ports, host=args.host, faults=faults, rate_hz=args.rate_hz, trace=args.trace
+    )
+    fleet.start()
     stop = threading.Event()
     stop_on_signals(stop, log, "closing every robot's server")
     session = None
@@ -164,9 +164,6 @@ def main(argv: list[str] | None = None) -> int:
             *world.source,
         )
         stop.wait()
-    except SwarmSearchError as error:
-        print(f"swarm-fake-epuck: error: {error}", file=sys.stderr)
-        return 2
     finally:
         if publisher is not None:
             publisher.stop()

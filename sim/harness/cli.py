@@ -21,8 +21,8 @@ from sim.harness.runner import FAKE_EPUCK, RunSpec, check_backend, check_room
 from sim.harness.scan import add_scan_parser
 from swarm_agent import __version__
 from swarm_agent.config import NOISE_VARIANTS, MissionFile, load_mission
-from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
-from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.console import LEVELS, console_main, setup_logging, stop_on_signals
+from swarm_agent.errors import ConfigError
 
 log = logging.getLogger("swarm_mission")
 
@@ -172,14 +172,11 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@console_main("swarm-mission")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(getattr(args, "log_level", "info"), "mission")
-    try:
-        return int(args.func(args))
-    except SwarmSearchError as error:
-        print(f"swarm-mission: error: {error}", file=sys.stderr)
-        return 2
+    return int(args.func(args))
 
 
 if __name__ == "__main__":

@@ -13,7 +13,8 @@ from pathlib import Path
 
 from sim.maps.field_map import FieldSamples, grid_axes, interpolate, load_samples
 from swarm_agent import __version__
-from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.console import console_main
+from swarm_agent.errors import ConfigError
 
 
 def _point(text: str) -> tuple[float, float]:
@@ -104,24 +105,21 @@ def draw_map(
     return written
 
 
+@console_main("swarm-map")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        if not args.resolution > 0:
-            raise ConfigError("--resolution", "must be positive")
-        samples = load_samples(args.csv)
-        out = args.out or args.csv.with_suffix(".png")
-        written = draw_map(
-            samples,
-            out,
-            resolution=args.resolution,
-            source=args.source,
-            bounds=args.arena,
-            title=args.title or "",
-        )
-    except SwarmSearchError as error:
-        print(f"swarm-map: error: {error}", file=sys.stderr)
-        return 2
+    if not args.resolution > 0:
+        raise ConfigError("--resolution", "must be positive")
+    samples = load_samples(args.csv)
+    out = args.out or args.csv.with_suffix(".png")
+    written = draw_map(
+        samples,
+        out,
+        resolution=args.resolution,
+        source=args.source,
+        bounds=args.arena,
+        title=args.title or "",
+    )
     for path in written:
         print(path)
     return 0

@@ -12,8 +12,14 @@ from pathlib import Path
 from sim.recording.recorder import Recorder
 from sim.recording.writer import RecordingWriter
 from swarm_agent import __version__
-from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
-from swarm_agent.errors import SwarmSearchError
+from swarm_agent.console import (
+    LEVELS,
+    console_main,
+    describe_os_error,
+    setup_logging,
+    stop_on_signals,
+)
+from swarm_agent.errors import ConfigError
 from swarm_agent.protocol import DropCounter, Keys
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
 
@@ -53,24 +59,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@console_main("swarm-record")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "record")
+    if not 0 <= args.hold_start <= 64:
+        raise ConfigError("--hold-start", "must be between 0 and 64")
+    namespace = args.namespace or DEFAULT_NAMESPACE
+    keys = Keys(namespace)
+    conf = zenoh_config(args)
+    # Others link to the recorder (their gossip, or --connect); it does not dial them
+    # too: two links opened at once between the same peers are resolved by dropping
+    # one, and messages sent meanwhile were missing from recordings.
+    conf.insert_json5("scouting/gossip/autoconnect", '{"router": [], "peer": ["router"]}')
     try:
-        if not 0 <= args.hold_start <= 64:
-            raise ValueError("--hold-start: must be between 0 and 64")
-        namespace = args.namespace or DEFAULT_NAMESPACE
-        keys = Keys(namespace)
-        conf = zenoh_config(args)
-        # Others link to the recorder (their gossip, or --connect); it does not dial them
-        # too: two links opened at once between the same peers are resolved by dropping
-        # one, and messages sent meanwhile were missing from recordings.
-        conf.insert_json5("scouting/gossip/autoconnect", '{"router": [], "peer": ["router"]}')
         args.out.parent.mkdir(parents=True, exist_ok=True)
         stream = args.out.open("wb")
-    except (SwarmSearchError, ValueError, OSError) as error:
-        print(f"swarm-record: error: {error}", file=sys.stderr)
-        return 2
+    except OSError as error:
+        raise ConfigError("--out", describe_os_error(error)) from None
     stop = threading.Event()
     stop_on_signals(stop, log, "finishing the recording")
 
@@ -86,11 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     with stream:
         writer = RecordingWriter(stream, drops=drops, metadata=metadata)
         recorder = Recorder(keys, writer, on_final=on_final, hold_start=args.hold_start)
-        try:
-            recorder.run(conf, stop, str(args.out))
-        except SwarmSearchError as error:
-            print(f"swarm-record: error: {error}", file=sys.stderr)
-            return 2
+        recorder.run(conf, stop, str(args.out))
     log.info(
         "%d messages on %d channels, %d malformed messages dropped, largest backlog %d -> %s",
         writer.messages, writer.channels, drops.total, recorder.max_backlog, args.out,

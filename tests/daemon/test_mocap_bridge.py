@@ -8,7 +8,7 @@ import math
 import signal
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,11 +71,7 @@ def observe(port: int, keys: Keys) -> Iterator[Received]:
                 subscriber.undeclare()
 
 
-def rate(stamps: Sequence[float]) -> float:
-    return (len(stamps) - 1) / (stamps[-1] - stamps[0])
-
-
-def test_mock_poses_at_the_frame_rate_and_an_occlusion_is_lost_and_recovered(
+def test_mock_poses_in_every_frame_and_an_occlusion_is_lost_and_recovered(
     tmp_path: Path, namespace: str, port: int
 ) -> None:
     keys = Keys(namespace)
@@ -109,16 +105,16 @@ def test_mock_poses_at_the_frame_rate_and_an_occlusion_is_lost_and_recovered(
     gap, index = max(gaps)
     assert 0.9 <= gap <= 1.2, gap
     gap_start, gap_end = stamps1[index], stamps1[index + 1]
-    assert max(g for g, i in gaps if i != index) < 0.1
-    # About 100 poses per second per body (the mock paces at ~99 frames/s).
+    assert max(g for g, i in gaps if i != index) < gap / 2  # the one long gap
+    # Every frame gives a pose of every body in it: after the occlusion robot 1 is in
+    # exactly the frames robot 0 is in (a rate would depend on the machine's load).
     after = stamps1[index + 1 :]
     assert after[-1] - after[0] > 1.5
-    assert 80 <= rate(after) <= 120, rate(after)
     stamps0 = [pose.t for _, pose in poses0]
-    assert stamps0[-1] - stamps0[0] > 3.0
-    assert 80 <= rate(stamps0) <= 120, rate(stamps0)
-    during = [t for t in stamps0 if gap_start < t < gap_end]
-    assert len(during) >= 80, "robot 0 stopped while robot 1 was occluded"
+    assert [t for t in stamps0 if after[0] <= t <= after[-1]] == after
+    # Robot 0 went on while robot 1 was occluded: its frames span the gap.
+    during = [gap_start, *(t for t in stamps0 if gap_start < t < gap_end), gap_end]
+    assert max(b - a for a, b in itertools.pairwise(during)) < gap / 4, "robot 0 stopped"
     # Poses decode to the mock's bodies; yaw follows the quaternion.
     first0, first1 = poses0[0][1], poses1[0][1]
     assert (first0.x, first0.y, first0.yaw) == pytest.approx((0.1, 0.2, 0.0), abs=1e-6)
@@ -170,7 +166,7 @@ def test_vicon_that_never_answers_is_retried_and_sigint_still_exits_0(
         (["--system", "mock", "--body", "epuck0"], "--body"),
         (["--system", "mock", "--body", "epuck0=0", "--fault", "occlude:epuck9@1"], "--fault"),
         (["--system", "mock", "--body", "epuck0=0", "--lost-after", "0"], "--lost-after"),
-        (["--system", "nokov", "--host", "127.0.0.1", "--body", "epuck0=0"], "--system nokov"),
+        (["--system", "nokov", "--host", "127.0.0.1", "--body", "epuck0=0"], "--system: nokov"),
     ],
     ids=["no-host", "no-body", "bad-body", "unknown-fault-body", "lost-after-0", "nokov"],
 )
