@@ -23,7 +23,7 @@ from mcap.reader import make_reader
 from sim.harness import campaign
 from sim.harness.faults import applied_process_faults
 from sim.harness.outdir import claim, write_text
-from sim.harness.runner import RunSpec
+from sim.harness.runner import RunSpec, check_room
 from swarm_agent.config import Case, MissionFile, load_mission
 from swarm_agent.console import LEVELS, stop_on_signals
 from swarm_agent.errors import ConfigError
@@ -136,6 +136,8 @@ def _scenarios(
             )
             for index in range(args.runs)
         ]
+        for spec in specs:
+            check_room(spec, mission)
         out = args.out / name.replace(" ", "-").replace(":", "-").replace("@", "-at-")
         out.mkdir(exist_ok=True)
         results = campaign.execute(
