@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import matplotlib
 
@@ -20,30 +19,31 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.ticker import FixedFormatter, FixedLocator, NullFormatter
 
+from sim.harness.results import RunResult
 from swarm_agent.config import MissionFile
 
 NOISE_COLOURS = {"clean": "tab:blue", "noisy": "tab:orange", "lab-like": "tab:red"}
 
 
 def plot_mission_times(
-    results: Sequence[dict[str, Any]], stem: Path, mission: MissionFile
+    results: Sequence[RunResult], stem: Path, mission: MissionFile
 ) -> list[Path]:
     """Write ``STEM-CASE.png`` and ``.pdf`` per case; returns the paths written."""
-    runs = [r for r in results if r.get("outcome") != "aborted"]
+    runs = [r for r in results if not r.aborted]
     written: list[Path] = []
-    for case in dict.fromkeys(r["case"] for r in runs):
-        mine = [r for r in runs if r["case"] == case]
-        algorithms = list(dict.fromkeys(r["algorithm"] for r in mine))
-        noises = list(dict.fromkeys(r["noise"] for r in mine))
+    for case in dict.fromkeys(r.case for r in runs):
+        mine = [r for r in runs if r.case == case]
+        algorithms = list(dict.fromkeys(r.algorithm for r in mine))
+        noises = list(dict.fromkeys(r.noise for r in mine))
         fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(algorithms) * len(noises), 4.0), dpi=120)
         width = 0.8 / len(noises)
         for j, noise in enumerate(noises):
             positions, data = [], []
             for i, algorithm in enumerate(algorithms):
                 times = [
-                    float(r["mission_time_s"])
+                    float(r.mission_time_s)
                     for r in mine
-                    if r["algorithm"] == algorithm and r["noise"] == noise
+                    if r.algorithm == algorithm and r.noise == noise
                 ]
                 if times:
                     positions.append(i + (j - (len(noises) - 1) / 2) * width)
@@ -61,7 +61,7 @@ def plot_mission_times(
                 jitter = np.linspace(-width * 0.15, width * 0.15, len(times))
                 ax.plot(x + jitter, times, "o", color=colour, markersize=3.5)
             ax.plot([], [], "s", color=colour, alpha=0.6, label=noise)
-        ideals = [float(r["ideal_time_s"]) for r in mine if r.get("ideal_time_s") is not None]
+        ideals = [float(r.ideal_time_s) for r in mine if r.ideal_time_s is not None]
         finite = [i for i in ideals if math.isfinite(i)]
         if finite and len(set(round(i, 3) for i in finite)) == 1:
             ax.axhline(finite[0], color="tab:green", linestyle="--", linewidth=1, label="ideal")

@@ -28,6 +28,7 @@ from sim.harness import identity
 from sim.harness.executors import check_jobs, dask_address, default_jobs, open_executor
 from sim.harness.outdir import claim, write_text
 from sim.harness.report import format_csv, format_markdown, format_table, summarise
+from sim.harness.results import RESULTS, RunResult, read_results, write_results
 from sim.harness.resume import Fingerprints, resume
 from sim.harness.runner import (
     BACKENDS,
@@ -51,9 +52,6 @@ from swarm_agent.errors import ConfigError, SwarmSearchError, UnknownAlgorithmEr
 from swarm_agent.summary import read_summary
 
 log = logging.getLogger("swarm_mission")
-
-RESULTS = "results.json"
-
 
 # -- planning --------------------------------------------------------------------------------
 
@@ -118,24 +116,6 @@ def plan_campaign(
 # -- running ---------------------------------------------------------------------------------
 
 
-def read_results(out: Path) -> list[dict[str, Any]]:
-    path = out / RESULTS
-    if not path.exists():
-        return []
-    try:
-        results = json.loads(path.read_text())
-    except ValueError as error:
-        raise ConfigError("--out", f"{path} is not a results file: {error}") from None
-    if not isinstance(results, list):
-        raise ConfigError("--out", f"{path} is not a results file (not a list)")
-    return results
-
-
-def write_results(out: Path, results: list[dict[str, Any]]) -> None:
-    """Atomically: an interruption or a full disk never leaves half a file."""
-    write_text(out / RESULTS, json.dumps(results, indent=2) + "\n")
-
-
 def _eta(seconds: float) -> str:
     minutes, secs = divmod(int(seconds), 60)
     hours, minutes = divmod(minutes, 60)
@@ -148,12 +128,12 @@ def execute(
     out: Path,
     stop: threading.Event,
     *,
-    results: list[dict[str, Any]] | None = None,
+    results: list[RunResult] | None = None,
     keep_interrupted: bool = False,
     jobs: int = 1,
     executor: str | None = None,
     force: bool = False,
-) -> list[dict[str, Any]]:
+) -> list[RunResult]:
     """Run every spec not in ``results`` yet; returns all results, old and new, in plan order.
 
     A row of ``results`` counts only if its fingerprint matches its spec
@@ -168,30 +148,30 @@ def execute(
     """
     fingerprints = Fingerprints()
     plan = resume(specs, results or [], fingerprints, where=out / RESULTS, force=force)
-    results, todo = plan.kept, plan.todo
+    done, todo = plan.kept, plan.todo
     if plan.dropped:
         log.warning("--force: %d rows of %s differ from this plan: running them again",
                     plan.dropped, out / RESULTS)  # fmt: skip
-    if results:
-        log.info("%d of %d runs already in %s: skipping them", len(results), len(specs),
+    if done:
+        log.info("%d of %d runs already in %s: skipping them", len(done), len(specs),
                  out / RESULTS)  # fmt: skip
     order = {spec.run_id: index for index, spec in enumerate(specs)}
     progress = _Progress(len(specs), len(todo))
 
     def record(outcome: RunOutcome) -> None:
         result = outcome.result
-        result["fingerprint"] = fingerprints.of(outcome.spec)
+        result.fingerprint = fingerprints.of(outcome.spec)
         if outcome.summary is not None:
             from sim.harness.plotting import plot_trajectories  # noqa: PLC0415 (matplotlib)
 
             png = plot_trajectories(
-                outcome.summary, result, mission, Path(result["dir"]) / "trajectories.png"
+                outcome.summary, result, mission, Path(str(result.dir)) / "trajectories.png"
             )
-            result["plot"] = str(png)
-        results.append(result)
-        results.sort(key=lambda r: order.get(r["run_id"], len(order)))
-        write_results(out, results)
-        progress.log(outcome.spec, result, results)
+            result.plot = str(png)
+        done.append(result)
+        done.sort(key=lambda r: order.get(r.run_id, len(order)))
+        write_results(out, done)
+        progress.log(outcome.spec, result, done)
 
     if jobs == 1 and executor is None:
         for spec in todo:
@@ -204,10 +184,10 @@ def execute(
                 )
                 break
             record(outcome)
-        return results
+        return done
     if todo:
         _execute_pooled(todo, out, stop, record, jobs=jobs, executor=executor)
-    return results
+    return done
 
 
 def _execute_pooled(
@@ -278,19 +258,19 @@ class _Progress:
         self.done = 0
         self.started = time.monotonic()
 
-    def log(self, spec: RunSpec, result: dict[str, Any], results: list[dict[str, Any]]) -> None:
+    def log(self, spec: RunSpec, result: RunResult, results: list[RunResult]) -> None:
         self.done += 1
-        successes = sum(bool(r["success"]) for r in results)
+        successes = sum(r.success for r in results)
         left = (time.monotonic() - self.started) / self.done * (self.todo - self.done)
         log.info(
             "[%d/%d] %s: %s in %.1f s (ideal %.1f s), wall %.1f s | %d/%d found so far, "
             "about %s left",
-            len(results), self.planned, spec.run_id, result["outcome"], result["mission_time_s"],
-            result["ideal_time_s"], result["wall_time_s"], successes, len(results), _eta(left),
+            len(results), self.planned, spec.run_id, result.outcome, result.mission_time_s,
+            result.ideal_time_s, result.wall_time_s, successes, len(results), _eta(left),
         )  # fmt: skip
 
 
-def write_reports(out: Path, results: list[dict[str, Any]], mission: MissionFile) -> list[Path]:
+def write_reports(out: Path, results: list[RunResult], mission: MissionFile) -> list[Path]:
     """The paper-style table (Markdown and CSV) and the box plots of mission times."""
     rows = summarise(results)
     written = []
@@ -421,12 +401,12 @@ def _campaign(
         return 130
     if mismatched:
         return 1
-    return 0 if all(r["outcome"] != "aborted" for r in results) else 1
+    return 0 if not any(r.aborted for r in results) else 1
 
 
 def check_against_processes(
     specs: Sequence[RunSpec],
-    results: Sequence[dict[str, Any]],
+    results: Sequence[RunResult],
     out: Path,
     stop: threading.Event,
     count: int,
@@ -436,7 +416,7 @@ def check_against_processes(
     Writes ``DIR/check.json`` and the process runs under ``DIR/check/``; returns how many
     differ (each difference is logged).
     """
-    rows = {r["run_id"]: r for r in results}
+    rows = {r.run_id: r for r in results}
     chosen = [specs[i] for i in identity.sample(count, len(specs)) if specs[i].run_id in rows]
     checks: list[dict[str, Any]] = []
     for spec in chosen:
@@ -445,7 +425,7 @@ def check_against_processes(
         twin = dataclasses.replace(spec, backend=PROCESSES, record=False)
         outcome = run_mission(twin, out / "check", stop)
         row = rows[spec.run_id]
-        summary = read_summary(Path(row["dir"]) / "sim.json")
+        summary = read_summary(Path(str(row.dir)) / "sim.json")
         found = identity.differences(row, summary, outcome.result, outcome.summary)
         checks.append({"run_id": spec.run_id, "identical": not found, "differences": found})
         if found:
@@ -471,13 +451,13 @@ def _describe(specs: Sequence[RunSpec]) -> str:
 
 def rerun_command(args: argparse.Namespace) -> int:
     results = read_results(args.dir)
-    row = next((r for r in results if r.get("run_id") == args.run_id), None)
+    row = next((r for r in results if r.run_id == args.run_id), None)
     if row is None:
-        known = ", ".join(r.get("run_id", "?") for r in results[:5]) or "none"
+        known = ", ".join(r.run_id for r in results[:5]) or "none"
         raise ConfigError("RUN_ID", f"no run {args.run_id!r} in {args.dir / RESULTS} ({known}...)")
-    if "spec" not in row:
+    if not row.spec:
         raise ConfigError("RUN_ID", f"{args.run_id} was recorded before runs kept their spec")
-    spec = RunSpec.from_dict(row["spec"])
+    spec = RunSpec.from_dict(row.spec)
     mission = load_mission(spec.config)
     out: Path = args.out or args.dir / "reruns" / time.strftime("%Y%m%d-%H%M%S")
     stop = threading.Event()
@@ -489,12 +469,12 @@ def rerun_command(args: argparse.Namespace) -> int:
     result = rerun[0]
     write_results(out, [result])
     same = (
-        result["outcome"] == row["outcome"]
-        and abs(float(result["mission_time_s"]) - float(row["mission_time_s"])) < 1e-9
+        result.outcome == row.outcome
+        and abs(result.mission_time_s - row.mission_time_s) < 1e-9
     )
     print(
-        f"{args.run_id} (seed {spec.seed}): {row['outcome']} in {row['mission_time_s']:.2f} s "
-        f"before, {result['outcome']} in {result['mission_time_s']:.2f} s now "
+        f"{args.run_id} (seed {spec.seed}): {row.outcome} in {row.mission_time_s:.2f} s "
+        f"before, {result.outcome} in {result.mission_time_s:.2f} s now "
         f"({'identical' if same else 'different'})"
     )
     print(f"rerun: {out / RESULTS}")

@@ -155,17 +155,17 @@ def run_command(args: argparse.Namespace) -> int:
         print(format_table(rows))
     print()
     print(f"results: {out / 'results.json'}")
-    plots = [r["plot"] for r in results if r.get("plot")]
+    plots = [r.plot for r in results if r.plot]
     if plots:
         print(f"plots:   {Path(plots[0]).parent.parent}/*/trajectories.png ({len(plots)} files)")
-    recordings = [r["recording"] for r in results if r.get("recording")]
+    recordings = [r.recording for r in results if r.recording]
     if recordings:
         print(f"records: {Path(recordings[0]).parent.parent}/*/recording.mcap "
               f"({len(recordings)} files)")  # fmt: skip
     print(f"logs:    {out / 'runs'}")
     if stop.is_set():
         return 130
-    aborted = [r["run_id"] for r in results if r["outcome"] == "aborted"]
+    aborted = [r.run_id for r in results if r.aborted]
     if aborted:
         print(f"aborted runs (see their logs): {', '.join(aborted)}", file=sys.stderr)
         return 1

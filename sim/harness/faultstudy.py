@@ -23,6 +23,7 @@ from mcap.reader import make_reader
 from sim.harness import campaign
 from sim.harness.faults import applied_process_faults
 from sim.harness.outdir import claim, write_text
+from sim.harness.results import RunResult
 from sim.harness.runner import RunSpec, check_room
 from swarm_agent.config import Case, MissionFile, load_mission
 from swarm_agent.console import LEVELS, stop_on_signals
@@ -152,22 +153,22 @@ def _scenarios(
 # -- measures ------------------------------------------------------------------------------
 
 
-def _stats(result: dict[str, Any], robot: int) -> dict[str, Any]:
+def _stats(result: RunResult, robot: int) -> dict[str, Any]:
     try:
-        data = json.loads((Path(result["dir"]) / f"agent-{robot}.json").read_text())
+        data = json.loads((Path(str(result.dir)) / f"agent-{robot}.json").read_text())
     except (OSError, ValueError):
         return {}
     return data if isinstance(data, dict) else {}
 
 
-def forget_delays(result: dict[str, Any]) -> list[float]:
+def forget_delays(result: RunResult) -> list[float]:
     """Per peer, mission seconds from a kill or stop of robot R to dropping R's plan."""
     delays = []
-    for fault, applied in applied_process_faults(result.get("faults", [])):
+    for fault, applied in applied_process_faults(result.faults):
         if fault.action not in ("kill", "stop") or not isinstance(fault.target, int):
             continue
         robot = fault.target
-        for peer in range(int(result["robots"])):
+        for peer in range(result.robots):
             if peer == robot:
                 continue
             events = [
@@ -203,38 +204,38 @@ def catch_up_s(recording: Path, robot: int, after_wall: float) -> float | None:
     return None
 
 
-def scenario_row(name: str, case: str, results: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    times = [r["mission_time_s"] for r in results if r["success"]]
+def scenario_row(name: str, case: str, results: Sequence[RunResult]) -> dict[str, Any]:
+    times = [r.mission_time_s for r in results if r.success]
     forgets = [d for r in results for d in forget_delays(r)]
     catch_ups = []
     ends = []
     for result in results:
-        for fault, applied in applied_process_faults(result.get("faults", [])):
+        for fault, applied in applied_process_faults(result.faults):
             if applied["applied_wall"] is None:
                 continue
-            if fault.action == "restart" and result.get("recording"):
+            if fault.action == "restart" and result.recording:
                 value = catch_up_s(
-                    Path(result["recording"]), int(fault.target), applied["applied_wall"]
+                    Path(result.recording), int(fault.target), applied["applied_wall"]
                 )
                 catch_ups.append(value if value is not None else float("inf"))
-            if fault.target == SIM_TARGET and result.get("ended_wall"):
-                ends.append(result["ended_wall"] - applied["applied_wall"])
-    process_faults = [a for r in results for a in r.get("faults", []) if a.get("at_s") is not None]
+            if fault.target == SIM_TARGET and result.ended_wall:
+                ends.append(result.ended_wall - applied["applied_wall"])
+    process_faults = [a for r in results for a in r.faults if a.get("at_s") is not None]
     return {
         "scenario": name,
         "case": case,
         "applied": sum(a["applied_t"] is not None for a in process_faults),
         "process_faults": len(process_faults),
-        "faults": sum(len(r.get("faults", [])) for r in results),
+        "faults": sum(len(r.faults) for r in results),
         "runs": len(results),
-        "successes": sum(bool(r["success"]) for r in results),
-        "outcomes": sorted({r["outcome"] for r in results}),
+        "successes": sum(r.success for r in results),
+        "outcomes": sorted({r.outcome for r in results}),
         "median_s": statistics.median(times) if times else None,
         "max_forget_s": max(forgets) if forgets else None,
         "max_catch_up_s": max(catch_ups) if catch_ups else None,
         "max_end_after_fault_s": max(ends) if ends else None,
-        "tick_timeouts": sum(int(r.get("tick_timeouts", 0)) for r in results),
-        "wall_s": sum(float(r["wall_time_s"]) for r in results),
+        "tick_timeouts": sum(r.tick_timeouts for r in results),
+        "wall_s": sum(r.wall_time_s for r in results),
     }
 
 

@@ -8,9 +8,11 @@ runs a sample of an in-process campaign again as processes and compares.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import math
+from collections.abc import Sequence
 from typing import Any
 
+from sim.harness.results import RunResult
 from swarm_agent.summary import MissionSummary
 
 # The results-row fields the two backends must agree on; the summaries' starts and
@@ -19,16 +21,16 @@ ROW_FIELDS = ("outcome", "mission_time_s", "found_by", "collisions", "ideal_time
 
 
 def differences(
-    row_a: Mapping[str, Any],
+    row_a: RunResult,
     summary_a: MissionSummary | None,
-    row_b: Mapping[str, Any],
+    row_b: RunResult,
     summary_b: MissionSummary | None,
 ) -> list[str]:
     """What differs between two runs, one short line per field (empty: identical)."""
     found = [
-        f"{name}: {row_a.get(name)!r} != {row_b.get(name)!r}"
+        f"{name}: {getattr(row_a, name)!r} != {getattr(row_b, name)!r}"
         for name in ROW_FIELDS
-        if row_a.get(name) != row_b.get(name)
+        if not _same(getattr(row_a, name), getattr(row_b, name))
     ]
     if summary_a is None or summary_b is None:
         return [*found, "a summary is missing"]
@@ -39,6 +41,12 @@ def differences(
             f"trajectories: {_first_divergence(summary_a.trajectories, summary_b.trajectories)}"
         )
     return found
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal, NaN included (a run without an ideal time on both sides)."""
+    both_nan = isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)
+    return both_nan or a == b
 
 
 def _first_divergence(a: Sequence[Any], b: Sequence[Any]) -> str:

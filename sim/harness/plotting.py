@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import matplotlib
 
@@ -18,6 +17,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from sim.harness.results import RunResult
 from swarm_agent.config import MissionFile
 from swarm_agent.summary import MissionSummary
 
@@ -84,7 +84,7 @@ def trajectory_figure() -> tuple[Figure, Axes]:
 
 
 def plot_trajectories(
-    summary: MissionSummary, result: dict[str, Any], mission: MissionFile, path: Path
+    summary: MissionSummary, result: RunResult, mission: MissionFile, path: Path
 ) -> Path:
     """One run's figure from its summary (``sim.json`` or ``supervisor.json``)."""
     arena = mission.arena
@@ -101,12 +101,12 @@ def plot_trajectories(
         success_radius_m=mission.mission.success_radius_m,
         finder=summary.who if summary.phase == "found" else None,
     )
-    outcome = result.get("outcome", "?")
+    outcome = result.outcome
     time_s = summary.mission_time_s
     ax.set_title(
-        f"{result.get('case')} · {result.get('algorithm')} · {result.get('noise')}"
-        f" · run {result.get('run')}\n"
-        f"{outcome} at {time_s:.1f} s (ideal {result.get('ideal_time_s', float('nan')):.1f} s)",
+        f"{result.case} · {result.algorithm} · {result.noise}"
+        f" · run {result.run}\n"
+        f"{outcome} at {time_s:.1f} s (ideal {result.ideal_time_s:.1f} s)",
         fontsize=9,
     )
     fig.tight_layout()

@@ -12,7 +12,8 @@ import math
 import statistics
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+
+from sim.harness.results import RunResult
 
 
 @dataclass(frozen=True)
@@ -32,27 +33,25 @@ class Row:
     collisions: int
 
 
-def summarise(results: Iterable[dict[str, Any]]) -> list[Row]:
-    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+def summarise(results: Iterable[RunResult]) -> list[Row]:
+    groups: dict[tuple[str, str, str], list[RunResult]] = {}
     for result in results:
-        key = (result["case"], result["algorithm"], result["noise"])
+        key = (result.case, result.algorithm, result.noise)
         groups.setdefault(key, []).append(result)
     rows = []
     for (case, algorithm, noise), everything in groups.items():
-        runs = [r for r in everything if r.get("outcome") != "aborted"]
+        runs = [r for r in everything if not r.aborted]
         aborted = len(everything) - len(runs)
-        times = [float(r["mission_time_s"]) for r in runs] or [float("nan")]
-        ratios = [float(r["time_ratio"]) for r in runs if r.get("time_ratio") is not None]
-        ideals = [
-            float(r["ideal_time_s"]) for r in runs if r.get("ideal_time_s") == r.get("ideal_time_s")
-        ]
+        times = [float(r.mission_time_s) for r in runs] or [float("nan")]
+        ratios = [r.time_ratio for r in runs if r.time_ratio is not None]
+        ideals = [r.ideal_time_s for r in runs if not math.isnan(r.ideal_time_s)]
         rows.append(
             Row(
                 case=case,
                 algorithm=algorithm,
                 noise=noise,
                 runs=len(everything),
-                successes=sum(bool(r["success"]) for r in runs),
+                successes=sum(bool(r.success) for r in runs),
                 aborted=aborted,
                 min_s=min(times),
                 median_s=statistics.median(times),
@@ -60,7 +59,7 @@ def summarise(results: Iterable[dict[str, Any]]) -> list[Row]:
                 ideal_s=statistics.median(ideals) if ideals else float("nan"),
                 median_ratio=statistics.median(ratios) if ratios else None,
                 max_ratio=max(ratios) if ratios else None,
-                collisions=sum(int(r.get("collisions", 0)) for r in runs),
+                collisions=sum(int(r.collisions) for r in runs),
             )
         )
     return rows

@@ -14,10 +14,10 @@ import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import msgspec
 
+from sim.harness.results import RunResult
 from sim.harness.runner import RunSpec
 from swarm_agent import __version__
 from swarm_agent.config import (
@@ -87,12 +87,12 @@ class Fingerprints:
         }
 
 
-def changes(row: dict[str, Any], spec: RunSpec, fingerprint: dict[str, str]) -> list[str]:
+def changes(row: RunResult, spec: RunSpec, fingerprint: dict[str, str]) -> list[str]:
     """What differs between the row's making and ``spec`` (empty: the row stands)."""
-    old = row.get("fingerprint")
-    if not isinstance(old, dict) or not isinstance(row.get("spec"), dict):
+    old = row.fingerprint
+    if old is None or not row.spec:
         return ["made before runs kept a fingerprint"]
-    was = RunSpec.from_dict(row["spec"]).to_dict()
+    was = RunSpec.from_dict(row.spec).to_dict()
     now = spec.to_dict()
     found = [f"{key} {was[key]!r} -> {now[key]!r}" for key in COMPARED if was[key] != now[key]]
     if old.get("mission") != fingerprint["mission"]:
@@ -108,14 +108,14 @@ def changes(row: dict[str, Any], spec: RunSpec, fingerprint: dict[str, str]) -> 
 class Resume:
     """The rows a plan keeps and what it must run."""
 
-    kept: list[dict[str, Any]]
+    kept: list[RunResult]
     todo: list[RunSpec]
     dropped: int
 
 
 def resume(
     specs: Sequence[RunSpec],
-    previous: Sequence[dict[str, Any]],
+    previous: Sequence[RunResult],
     fingerprints: Fingerprints,
     *,
     where: Path,
@@ -125,12 +125,12 @@ def resume(
     is to run. A row that differs, or that the plan does not hold, is a ``ResumeError``
     saying what changed, unless ``force``: then it is dropped and run again."""
     planned = {spec.run_id: spec for spec in specs}
-    kept: list[dict[str, Any]] = []
+    kept: list[RunResult] = []
     stale: list[tuple[str, list[str]]] = []
     for row in previous:
-        spec = planned.get(row.get("run_id", ""))
+        spec = planned.get(row.run_id)
         if spec is None:
-            stale.append((str(row.get("run_id")), ["not in this plan"]))
+            stale.append((row.run_id, ["not in this plan"]))
             continue
         found = changes(row, spec, fingerprints.of(spec))
         if found:
@@ -144,5 +144,5 @@ def resume(
             f"plan ({run_id}: {'; '.join(found)}); choose a new --out, or --force to run "
             "them again and drop the old rows"
         )
-    finished = {row["run_id"] for row in kept}
+    finished = {row.run_id for row in kept}
     return Resume(kept, [spec for spec in specs if spec.run_id not in finished], len(stale))

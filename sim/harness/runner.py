@@ -33,6 +33,7 @@ from sim.harness.faults import (
 )
 from sim.harness.ports import free_tcp_port, unique_namespace
 from sim.harness.processes import Child, console_script, send_signal, spawn, stop_all
+from sim.harness.results import RunResult
 from sim.placement import placement_problem
 from swarm_agent.config import (
     Case,
@@ -125,7 +126,7 @@ class RunOutcome:
     """A run's results row, the judge's summary and every agent's report."""
 
     spec: RunSpec
-    result: dict[str, Any]
+    result: RunResult
     summary: MissionSummary | None = None
     # In-process runs: the agents' reports, for ``store_run`` to write.
     reports: list[dict[str, Any]] = field(default_factory=list)
@@ -317,7 +318,7 @@ def store_run(outcome: RunOutcome, out_dir: Path) -> RunOutcome:
         write_summary(run_dir / SUMMARY_FILES[INPROCESS], outcome.summary)
     for robot, report in enumerate(outcome.reports):
         (run_dir / f"agent-{robot}.json").write_text(json.dumps(report, indent=2) + "\n")
-    outcome.result["dir"] = str(run_dir)
+    outcome.result.dir = str(run_dir)
     return outcome
 
 
@@ -444,7 +445,7 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     )
     running = summary.running_monotonic if summary is not None else None
     # From spawning the first process to the mission running (monotonic: one clock per host).
-    result["startup_s"] = running - started if running is not None else None
+    result.startup_s = running - started if running is not None else None
     return RunOutcome(spec, result, summary)
 
 
@@ -473,7 +474,7 @@ def build_result(
     reason: str | None = None,
     recording: Path | None = None,
     faults: list[dict[str, Any]] | None = None,
-) -> dict[str, Any]:
+) -> RunResult:
     """The results row of one run, whichever backend ran it (no summary: aborted)."""
     if phase is None:
         phase = summary.phase if summary is not None else "aborted"
@@ -486,36 +487,36 @@ def build_result(
     agents = [t or AgentTotals() for t in totals]
     dropped = {"sim": summary.dropped_total if summary is not None else 0}
     dropped.update({f"agent-{robot}": t.dropped_total for robot, t in enumerate(agents)})
-    return {
-        "run_id": spec.run_id,
-        "case": spec.case,
-        "algorithm": spec.algorithm,
-        "noise": spec.noise,
-        "run": spec.run,
-        "seed": spec.seed,
-        "robots": spec.robots,
-        "success": success,
-        "outcome": phase,
-        "reason": reason,
-        "found_by": summary.who if summary is not None else None,
-        "mission_time_s": reported_time,
-        "ideal_time_s": ideal,
-        "time_ratio": reported_time / ideal if ideal > 0 else None,
-        "collisions": summary.collisions if summary is not None else 0,
-        "wall_time_s": wall,
-        "sim_wall_time_s": summary.sim_wall_time_s if summary is not None else 0.0,
-        "tick_timeouts": summary.tick_timeouts if summary is not None else 0,
-        "decisions": sum(t.decisions for t in agents),
-        "samples": sum(t.samples for t in agents),
-        "dropped_messages": dropped,
-        "exit_codes": exit_codes,
-        "namespace": namespace,
-        "dir": str(run_dir) if run_dir is not None else None,
-        "recording": str(recording) if recording is not None else None,
-        "faults": faults or [],
-        "ended_wall": time.time(),
-        "spec": spec.to_dict(),
-    }
+    return RunResult(
+        run_id=spec.run_id,
+        case=spec.case,
+        algorithm=spec.algorithm,
+        noise=spec.noise,
+        run=spec.run,
+        seed=spec.seed,
+        robots=spec.robots,
+        success=success,
+        outcome=phase,
+        reason=reason,
+        found_by=summary.who if summary is not None else None,
+        mission_time_s=reported_time,
+        ideal_time_s=ideal,
+        time_ratio=reported_time / ideal if ideal > 0 else None,
+        collisions=summary.collisions if summary is not None else 0,
+        wall_time_s=wall,
+        sim_wall_time_s=summary.sim_wall_time_s if summary is not None else 0.0,
+        tick_timeouts=summary.tick_timeouts if summary is not None else 0,
+        decisions=sum(t.decisions for t in agents),
+        samples=sum(t.samples for t in agents),
+        dropped_messages=dropped,
+        exit_codes=exit_codes,
+        namespace=namespace,
+        dir=str(run_dir) if run_dir is not None else None,
+        recording=str(recording) if recording is not None else None,
+        faults=faults or [],
+        ended_wall=time.time(),
+        spec=spec.to_dict(),
+    )
 
 
 def _observer_config(endpoint: str, lease: int) -> Any:

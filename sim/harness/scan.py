@@ -315,11 +315,11 @@ def scan_command(args: argparse.Namespace) -> int:
     if stop.is_set():
         return 130
     samples, missing = collector.samples()
-    if result["outcome"] == "aborted" or len(samples) == 0:
-        log.error("scan failed (%s, %d samples): see %s", result["reason"] or result["outcome"],
-                  len(samples), result["dir"])  # fmt: skip
+    if result.outcome == "aborted" or len(samples) == 0:
+        log.error("scan failed (%s, %d samples): see %s", result.reason or result.outcome,
+                  len(samples), result.dir)  # fmt: skip
         return 1
-    if result["outcome"] == "found":
+    if result.outcome == "found":
         log.warning("the robot came within %g m of the source: scan ended early", SCAN_RADIUS_M)
     if missing:
         log.warning("%d sample batches did not arrive (seq %s)", len(missing), missing[:10])
@@ -335,8 +335,8 @@ def scan_command(args: argparse.Namespace) -> int:
     print(f"samples: {len(samples)} ({taken - len(samples)} taken standing at the end dropped)")
     print(f"x: {x0:.2f} .. {x1:.2f} m, y: {y0:.2f} .. {y1:.2f} m, "
           f"spl: {samples.spl.min():.1f} .. {samples.spl.max():.1f} dB")  # fmt: skip
-    print(f"scan time: {result['mission_time_s']:.1f} s (limit {limit:.0f} s), "
-          f"wall {result['wall_time_s']:.1f} s")  # fmt: skip
+    print(f"scan time: {result.mission_time_s:.1f} s (limit {limit:.0f} s), "
+          f"wall {result.wall_time_s:.1f} s")  # fmt: skip
     print(f"csv:  {out}")
-    print(f"logs: {result['dir']}")
-    return 0 if complete and result["outcome"] != "found" else 1
+    print(f"logs: {result.dir}")
+    return 0 if complete and result.outcome != "found" else 1

@@ -51,8 +51,8 @@ def test_both_backends_make_the_same_mission(
         )
         outcomes[backend] = run_mission(spec, tmp_path / backend, threading.Event())
     processes, inprocess = outcomes[PROCESSES], outcomes[INPROCESS]
-    assert processes.result["tick_timeouts"] == 0, "a tick timeout makes no run repeatable"
-    assert processes.result["outcome"] in ("found", "timeout"), processes.result["reason"]
+    assert processes.result.tick_timeouts == 0, "a tick timeout makes no run repeatable"
+    assert processes.result.outcome in ("found", "timeout"), processes.result.reason
     found = differences(processes.result, processes.summary, inprocess.result, inprocess.summary)
     assert not found, found
     assert inprocess.summary is not None and len(inprocess.summary.trajectories) == 4

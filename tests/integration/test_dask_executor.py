@@ -16,10 +16,12 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import pytest
 from helpers import Proc, Processes, free_tcp_port, read_json, run_script, script, wait_for
 
 from sim.harness import identity
+from sim.harness.results import RunResult
 from swarm_agent.summary import MissionSummary, read_summary
 
 pytestmark = pytest.mark.slow
@@ -122,6 +124,10 @@ def _rows(out: Path) -> list[dict[str, Any]]:
         return []
 
 
+def _typed(row: dict[str, Any]) -> RunResult:
+    return msgspec.convert(row, RunResult)
+
+
 def _summary(row: dict[str, Any]) -> MissionSummary:
     summary = read_summary(Path(row["dir"]) / "sim.json")
     assert summary is not None, row["dir"]
@@ -177,7 +183,8 @@ def test_a_campaign_on_a_dask_cluster_makes_the_same_runs_as_a_local_pool(
             assert row[name] == twin[name], (row["run_id"], name)
         summary = _summary(row)
         assert summary.trajectories, row["run_id"]
-        assert identity.differences(row, summary, twin, _summary(twin)) == [], row["run_id"]
+        found = identity.differences(_typed(row), summary, _typed(twin), _summary(twin))
+        assert found == [], row["run_id"]
         assert row["spec"] == twin["spec"]
 
 

@@ -51,17 +51,17 @@ def _run(
 
 
 def _applied(outcome: RunOutcome, fault: str) -> dict[str, Any]:
-    [applied] = [a for a in outcome.result["faults"] if a["fault"] == fault]
+    [applied] = [a for a in outcome.result.faults if a["fault"] == fault]
     assert applied["applied_t"] is not None, applied
     return applied
 
 
 def _agent_stats(outcome: RunOutcome, robot: int) -> dict[str, Any]:
-    return json.loads((Path(outcome.result["dir"]) / f"agent-{robot}.json").read_text())
+    return json.loads((Path(outcome.result.dir) / f"agent-{robot}.json").read_text())
 
 
 def _track_after(outcome: RunOutcome, robot: int, t: float) -> list[tuple[float, float]]:
-    assert outcome.summary is not None, outcome.result["reason"]
+    assert outcome.summary is not None, outcome.result.reason
     return [(x, y) for tt, x, y in outcome.summary.trajectories[robot] if tt >= t]
 
 
@@ -72,9 +72,9 @@ def test_a_killed_agent_stops_its_robot_and_the_swarm_still_finds_the_source(
     result = outcome.result
     applied = _applied(outcome, "kill:3@3")
     assert 3.0 <= applied["applied_t"] < 3.5
-    assert result["exit_codes"]["swarm-agent 3"] == -9
-    assert result["success"], result["reason"]
-    assert result["found_by"] != 3
+    assert result.exit_codes["swarm-agent 3"] == -9
+    assert result.success, result.reason
+    assert result.found_by != 3
     # The simulator stops a robot whose agent left; it never moves again.
     track = _track_after(outcome, 3, applied["applied_t"] + 0.2)
     assert len(track) > 5 and len(set(track)) == 1, track[:5]
@@ -86,7 +86,7 @@ def test_a_stopped_agent_halts_its_robot_and_peers_stop_counting_its_plan(tmp_pa
     outcome = _run(tmp_path, "stop:3@3")
     result = outcome.result
     applied = _applied(outcome, "stop:3@3")
-    assert result["success"], result["reason"]
+    assert result.success, result.reason
     # The world waits for no hung agent for long, and drives its robot no longer than
     # sim.cmd_timeout_s (0.5 s) on its last command.
     track = _track_after(outcome, 3, applied["applied_t"] + 0.6)
@@ -98,12 +98,12 @@ def test_a_stopped_agent_halts_its_robot_and_peers_stop_counting_its_plan(tmp_pa
 def test_lost_observations_are_filled_from_history_and_change_nothing(tmp_path: Path) -> None:
     clean = _run(tmp_path / "clean")
     lossy = _run(tmp_path / "lossy", "drop:obs=0.2")
-    assert lossy.result["success"], lossy.result["reason"]
+    assert lossy.result.success, lossy.result.reason
     stats = [_agent_stats(lossy, robot) for robot in range(4)]
     assert sum(s["gaps_requested"] for s in stats) > 0
     assert all(s["barrier_timeouts"] == 0 for s in stats)
     # Every lost batch came back before the barrier that needed it: lockstep stays exact.
-    assert lossy.result["mission_time_s"] == clean.result["mission_time_s"]
+    assert lossy.result.mission_time_s == clean.result.mission_time_s
     assert lossy.summary is not None and clean.summary is not None
     assert lossy.summary.trajectories == clean.summary.trajectories
 
@@ -113,9 +113,9 @@ def test_a_restarted_agent_recovers_every_observation_within_two_seconds(tmp_pat
     outcome = _run(tmp_path, "restart:1@2", case="C3", clock="realtime", record=True)
     result = outcome.result
     applied = _applied(outcome, "restart:1@2")
-    assert result["success"], result["reason"]
+    assert result.success, result.reason
     assert "SIGKILL, then started again" in applied["note"]
-    caught_up = catch_up_s(Path(result["recording"]), 1, applied["applied_wall"])
+    caught_up = catch_up_s(Path(result.recording), 1, applied["applied_wall"])
     assert caught_up is not None, "the restarted agent never held what its peers held"
     assert caught_up <= 2.0
     restarted = _agent_stats(outcome, 1)
@@ -126,11 +126,11 @@ def _assert_aborted_without_the_judge(outcome: RunOutcome, fault: str) -> None:
     """Aborted, naming the fault, within 5 s of it; every agent left by itself."""
     result = outcome.result
     applied = _applied(outcome, fault)
-    assert result["outcome"] == "aborted"
-    assert fault in result["reason"]
-    assert result["ended_wall"] - applied["applied_wall"] <= 5.0
+    assert result.outcome == "aborted"
+    assert fault in result.reason
+    assert result.ended_wall - applied["applied_wall"] <= 5.0
     for robot in range(4):
-        assert result["exit_codes"][f"swarm-agent {robot}"] == 0
+        assert result.exit_codes[f"swarm-agent {robot}"] == 0
         assert _agent_stats(outcome, robot)["abort_reason"] == "the supervisor left"
 
 
@@ -140,7 +140,7 @@ def test_a_dead_simulator_stops_every_agent_and_the_run_ends_aborted(tmp_path: P
     # Each agent stopped its robot: its last command, as the recorder heard it, is zero.
     result = outcome.result
     last_cmd: dict[int, dict[str, Any]] = {}
-    with Path(result["recording"]).open("rb") as stream:
+    with Path(result.recording).open("rb") as stream:
         for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
             if channel.topic.endswith("/cmd"):
                 last_cmd[int(channel.topic.split("/")[3])] = json.loads(message.data)
@@ -159,11 +159,11 @@ def test_a_dead_epuck_bridge_ends_the_lab_mission_as_aborted(tmp_path: Path) -> 
     outcome = _run(tmp_path, "kill:bridge@3", config=LAB, backend="fake-epuck")
     result = outcome.result
     applied = _applied(outcome, "kill:bridge@3")
-    assert result["outcome"] == "aborted"
-    assert "the epuck bridge left" in result["reason"]
-    assert result["ended_wall"] - applied["applied_wall"] <= 5.0
-    assert result["exit_codes"]["swarm-supervisor"] == 0
-    assert all(result["exit_codes"][f"swarm-agent {r}"] == 0 for r in range(4))
+    assert result.outcome == "aborted"
+    assert "the epuck bridge left" in result.reason
+    assert result.ended_wall - applied["applied_wall"] <= 5.0
+    assert result.exit_codes["swarm-supervisor"] == 0
+    assert all(result.exit_codes[f"swarm-agent {r}"] == 0 for r in range(4))
 
 
 def test_on_the_wall_clock_lost_observations_are_filled_from_history(tmp_path: Path) -> None:
@@ -173,7 +173,7 @@ def test_on_the_wall_clock_lost_observations_are_filled_from_history(tmp_path: P
     held by this agent: a lost last batch is named by the peer's next plan (``obs_sent``).
     """
     outcome = _run(tmp_path, "drop:obs=0.3", config=LAB, backend="fake-epuck")
-    assert outcome.result["success"], outcome.result["reason"]
+    assert outcome.result.success, outcome.result.reason
     stats = [_agent_stats(outcome, robot) for robot in range(4)]
     for robot, own in enumerate(stats):
         # Losses were noticed (a seq skipped, or a plan naming a batch not here)...

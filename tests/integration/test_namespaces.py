@@ -114,10 +114,10 @@ def _run_together(
 
 def _check_clean(outcome: RunOutcome) -> MissionSummary:
     result = outcome.result
-    assert result["outcome"] == "found", (result["reason"], result["dir"])
-    assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
-    assert result["tick_timeouts"] == 0, "a timeout makes a run depend on timing"
-    assert set(result["dropped_messages"].values()) == {0}, result["dropped_messages"]
+    assert result.outcome == "found", (result.reason, result.dir)
+    assert all(code == 0 for code in result.exit_codes.values()), result.exit_codes
+    assert result.tick_timeouts == 0, "a timeout makes a run depend on timing"
+    assert set(result.dropped_messages.values()) == {0}, result.dropped_messages
     assert outcome.summary is not None
     return outcome.summary
 
@@ -156,4 +156,4 @@ def test_two_missions_on_one_router_do_not_hear_each_other(
     # A beside B is A alone, tick for tick.
     assert {k: getattr(beside, k) for k in COMPARED} == {k: getattr(alone, k) for k in COMPARED}
     counted = ("decisions", "samples")
-    assert [together["a"].result[k] for k in counted] == [solo.result[k] for k in counted]
+    assert [getattr(together["a"].result, k) for k in counted] == [getattr(solo.result, k) for k in counted]

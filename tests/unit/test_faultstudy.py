@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.harness.faultstudy import SCENARIOS, forget_delays, format_rows, scenario_row
+from sim.harness.results import RunResult
 from swarm_agent.faults import parse_fault
 
 
@@ -18,22 +19,17 @@ def _row(
     faults: list[dict[str, Any]],
     forgotten: dict[int, list[list[Any]]] | None = None,
     **extra: Any,
-) -> dict[str, Any]:
+) -> RunResult:
     run_dir = tmp_path / name
     run_dir.mkdir()
     for robot, events in (forgotten or {}).items():
         (run_dir / f"agent-{robot}.json").write_text(json.dumps({"peers_forgotten": events}))
-    return {
-        "success": success,
-        "outcome": "found" if success else "aborted",
-        "mission_time_s": 9.0 if success else 300.0,
-        "robots": 4,
-        "dir": str(run_dir),
-        "faults": faults,
-        "tick_timeouts": 0,
-        "wall_time_s": 10.0,
-        **extra,
-    }
+    return RunResult(
+        run_id=name, case="C1", algorithm="bs-p", noise="clean", run=0, seed=0, robots=4,
+        success=success, outcome="found" if success else "aborted",
+        mission_time_s=9.0 if success else 300.0, dir=str(run_dir), faults=faults,
+        wall_time_s=10.0, **extra,
+    )  # fmt: skip
 
 
 def _applied(fault: str, at_s: float | None, t: float | None, wall: float | None) -> dict[str, Any]:

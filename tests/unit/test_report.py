@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import pytest
 
 from sim.harness.report import HEADERS, Row, format_markdown, format_table, summarise
+from sim.harness.results import RunResult
 
 LIMIT = 300.0
 
@@ -21,20 +21,24 @@ def _result(
     algorithm: str = "pso",
     noise: str = "clean",
     collisions: int = 0,
-) -> dict[str, Any]:
+) -> RunResult:
     """One run as the harness writes it: a failed run carries the time limit."""
     reported = mission_time_s if success else LIMIT
-    return {
-        "case": case,
-        "algorithm": algorithm,
-        "noise": noise,
-        "success": success,
-        "outcome": "found" if success else "timeout",
-        "mission_time_s": reported,
-        "ideal_time_s": ideal_time_s,
-        "time_ratio": reported / ideal_time_s if ideal_time_s > 0 else None,
-        "collisions": collisions,
-    }
+    return RunResult(
+        run_id=f"{case}-{algorithm}-{noise}-r0",
+        case=case,
+        algorithm=algorithm,
+        noise=noise,
+        run=0,
+        seed=0,
+        robots=4,
+        success=success,
+        outcome="found" if success else "timeout",
+        mission_time_s=reported,
+        ideal_time_s=ideal_time_s,
+        time_ratio=reported / ideal_time_s if ideal_time_s > 0 else None,
+        collisions=collisions,
+    )
 
 
 def test_one_group_statistics() -> None:
@@ -83,8 +87,8 @@ def test_groups_by_case_algorithm_and_noise_in_first_seen_order() -> None:
 
 def test_missing_ratios_and_ideals_are_left_out() -> None:
     nan_ideal = _result(mission_time_s=30.0)
-    nan_ideal["ideal_time_s"] = math.nan
-    nan_ideal["time_ratio"] = None
+    nan_ideal.ideal_time_s = math.nan
+    nan_ideal.time_ratio = None
     (row,) = summarise([nan_ideal, _result(mission_time_s=50.0, ideal_time_s=10.0)])
     assert row.ideal_s == 10.0
     assert row.median_ratio == pytest.approx(5.0)
@@ -139,7 +143,7 @@ def test_format_table_columns_are_aligned() -> None:
 
 def test_format_table_shows_a_dash_for_no_ratio() -> None:
     result = _result(ideal_time_s=0.0)
-    result["time_ratio"] = None
+    result.time_ratio = None
     line = format_table(summarise([result])).splitlines()[2].split()
     assert line[8:10] == ["-", "-"]
 

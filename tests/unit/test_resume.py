@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from helpers import write_mission
 
+from sim.harness.results import RunResult
 from sim.harness.resume import Fingerprints, ResumeError, resume
 from sim.harness.runner import RunSpec
 
@@ -19,13 +20,20 @@ def _specs(config: Path, *, seed: int = 1, runs: int = 2, **changes: Any) -> lis
     return [dataclasses.replace(base, run=i, seed=seed + i, **changes) for i in range(runs)]
 
 
-def _rows(specs: list[RunSpec]) -> list[dict[str, Any]]:
+def _rows(specs: list[RunSpec]) -> list[RunResult]:
     """Rows as ``execute`` records them: the spec and its fingerprint."""
     prints = Fingerprints()
-    return [{"run_id": s.run_id, "spec": s.to_dict(), "fingerprint": prints.of(s)} for s in specs]
+    return [_row(s, fingerprint=prints.of(s)) for s in specs]
 
 
-def _refusal(specs: list[RunSpec], rows: list[dict[str, Any]], tmp_path: Path) -> str:
+def _row(spec: RunSpec, **fields: Any) -> RunResult:
+    return RunResult(run_id=spec.run_id, case=spec.case, algorithm=spec.algorithm,
+                     noise=spec.noise, run=spec.run, seed=spec.seed, robots=spec.robots,
+                     success=True, outcome="found", mission_time_s=10.0, spec=spec.to_dict(),
+                     **fields)  # fmt: skip
+
+
+def _refusal(specs: list[RunSpec], rows: list[RunResult], tmp_path: Path) -> str:
     with pytest.raises(ResumeError) as info:
         resume(specs, rows, Fingerprints(), where=tmp_path / "results.json")
     assert "\n" not in str(info.value)
@@ -73,10 +81,11 @@ def test_comments_other_cases_and_the_campaign_table_do_not_count(
 def test_rows_of_other_code_or_of_no_plan_are_refused(config: Path, tmp_path: Path) -> None:
     specs = _specs(config)
     rows = _rows(specs)
-    rows[1]["fingerprint"]["code"] = "0123456789abcdef"
+    assert rows[1].fingerprint is not None
+    rows[1].fingerprint["code"] = "0123456789abcdef"
     assert "swarm-search's code" in _refusal(specs, rows, tmp_path)
     assert "not in this plan" in _refusal(specs[:1], _rows(specs), tmp_path)
-    legacy = [{"run_id": specs[0].run_id, "spec": specs[0].to_dict()}]
+    legacy = [_row(specs[0])]  # no fingerprint
     assert "made before runs kept a fingerprint" in _refusal(specs, legacy, tmp_path)
 
 
