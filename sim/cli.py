@@ -12,7 +12,7 @@ from sim.runtime import SimNode
 from sim.world import World
 from swarm_agent import __version__
 from swarm_agent.config import Case, MissionFile, replace
-from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
+from swarm_agent.console import LEVELS, setup_logging, skip_exit_collections, stop_on_signals
 from swarm_agent.errors import ConfigError, SwarmSearchError
 from swarm_agent.faults import SIM_KEYS, add_net_fault_argument, link_faults_from
 from swarm_agent.protocol import Keys
@@ -65,6 +65,8 @@ def resolve(args: argparse.Namespace) -> tuple[MissionFile, Case, int, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The simulator's program; after a run the garbage collector stays off (see
+    ``skip_exit_collections``): call it in a process of its own."""
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "sim")
     try:
@@ -88,7 +90,12 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     stop_on_signals(node.stop, log, "stopping every robot and ending the mission")
-    return node.run(conf)
+    code = node.run(conf)
+    # Every robot is stopped, the final state sent and the summary written: the harness
+    # gives this process the same grace as the agents, and the exit's garbage
+    # collections were most of the time it took on a loaded machine.
+    skip_exit_collections()
+    return code
 
 
 if __name__ == "__main__":

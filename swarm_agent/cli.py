@@ -12,7 +12,7 @@ from threadpoolctl import threadpool_limits
 from swarm_agent import __version__
 from swarm_agent.algorithms import registry
 from swarm_agent.config import MissionFile, load_mission, resolved_instead_of
-from swarm_agent.console import LEVELS, setup_logging, stop_on_signals
+from swarm_agent.console import LEVELS, setup_logging, skip_exit_collections, stop_on_signals
 from swarm_agent.core import build_core
 from swarm_agent.errors import ConfigError, SwarmSearchError
 from swarm_agent.faults import AGENT_KEYS, add_net_fault_argument, link_faults_from
@@ -78,6 +78,8 @@ def _mission_of(args: argparse.Namespace) -> tuple[MissionFile, str, int, int | 
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The agent's program; after a run the garbage collector stays off (see
+    ``skip_exit_collections``): call it in a process of its own."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.list_algorithms:
@@ -120,7 +122,11 @@ def main(argv: list[str] | None = None) -> int:
 
     stop_on_signals(node.stop, log, "stopping the robot and leaving")
     with threadpool_limits(limits=1):
-        return node.run(conf)
+        code = node.run(conf)
+    # The robot is stopped, the session closed and the stats written: only the exit is
+    # left, and its garbage collections were most of it on a loaded machine.
+    skip_exit_collections()
+    return code
 
 
 if __name__ == "__main__":

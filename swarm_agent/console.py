@@ -3,17 +3,16 @@ one error path (``console_main``)."""
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import functools
+import gc
 import logging
-import os
 import signal
 import sys
 import threading
 from collections.abc import Callable
 from types import FrameType
-from typing import NoReturn, ParamSpec
+from typing import ParamSpec
 
 from swarm_agent.errors import SwarmSearchError
 
@@ -80,27 +79,18 @@ def describe_os_error(error: OSError) -> str:
     return f"{name}: {why}" if name is not None else why
 
 
-def exit_without_teardown(code: int) -> NoReturn:
-    """Leave the process now with ``code``, skipping the interpreter's teardown.
+def skip_exit_collections() -> None:
+    """Spare the interpreter's exit its garbage collections: call it just before a
+    daemon's ``main`` returns, once its robots are stopped and its files written.
 
-    For a daemon that has stopped its robots, closed its Zenoh session and written its
-    files: nothing is left to do, yet CPython's finalisation (garbage collections over
-    every object, module teardown, the native destructors of numpy, scipy and Zenoh, and
-    joining a planner thread that is still deciding) was most of an agent's exit: 0.5 to
-    1.5 s of 0.7 to 1.6 s on a loaded 2-core machine, and the harness SIGKILLs a child not
-    gone 3 s after its SIGINT (issue 14, item 8). Logging and the standard streams are
-    flushed first; Zenoh's stale shared-memory files are removed by the next Zenoh process
-    that exits normally (the simulator, the recorder).
+    Why: CPython's finalisation collects garbage over every object still alive (an
+    agent's archive of observations, numpy, scipy, msgspec types). On a loaded 2-core
+    machine that was most of an agent's exit: 0.5 to 1 s of the 0.6 to 1.1 s from the
+    SIGINT (py-spy: the main thread in ``gc_collect_main``), up to 1.6 s later in a
+    mission or under more load, and the harness kills a child not gone 3 s after its
+    SIGINT (issue 14, item 8, docs/reliability.md). Frozen objects are never collected;
+    the process's memory goes back to the OS at exit anyway. The rest of the exit
+    (atexit handlers, Zenoh's clean-up of its shared-memory files) runs as before.
     """
-    if os.environ.get("S8_MODE") == "freeze":
-        import gc
-        gc.disable()
-        gc.freeze()
-        sys.exit(code)
-    if os.environ.get("S8_MODE") == "normal":
-        sys.exit(code)
-    logging.shutdown()
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(OSError, ValueError):
-            stream.flush()
-    os._exit(code)
+    gc.disable()
+    gc.freeze()

@@ -17,7 +17,7 @@ import math
 import queue
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -57,6 +57,11 @@ log = logging.getLogger("swarm_agent")
 
 STOP_REPEATS = 3
 BARRIER_TIMEOUT_S = 1.5  # below the simulator's tick_timeout_s default (2 s)
+# At the stop, how long the main thread waits for the control thread to finish the tick it
+# is in. Its answer is refused once the last zero command is out (``_send_stop(final=
+# True)``), so this is no safety wait: a decision cannot be interrupted, and one still
+# running (a slow planner, a loaded machine) must not hold the exit (issue 14, item 8).
+CONTROL_JOIN_S = 0.5
 MAX_TICK_JUMP = 10_000
 MAX_TIME_JUMP_S = 100.0
 # History: how long a starting agent waits for the swarm's observations, how long a
@@ -109,9 +114,16 @@ class AgentNode:
         self._ticks: queue.SimpleQueue[ClockMessage | _Deferred | None] = queue.SimpleQueue()
         self._tick_lock = threading.Lock()
         self._order = threading.Lock()
+        # Taken by every put on the robot's keys: after the final zero command
+        # (``_closed``) nothing else goes out, whichever thread is still running.
+        self._publish_lock = threading.Lock()
+        self._closed = False
         self._pending = 0
         self._peers: set[int] = set()
-        self._executor: ThreadPoolExecutor | None = None
+        # Background decisions (wall clock, real time), one at a time on the planner thread:
+        # a daemon, since a decision cannot be interrupted and one still running at the stop
+        # must not hold the exit (a ThreadPoolExecutor's worker is joined at Python's exit).
+        self._plans: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
         self._cmd_pub: Any = None
         self._obs_pub: Any = None
         self._plan_pub: Any = None
@@ -405,6 +417,8 @@ class AgentNode:
             self._on_mission(self.keys.clock, MissionState(phase=message.phase, t=message.t))
         if message.lockstep and not inline:
             self._await_barrier(message)  # waits for what ``_ready`` found missing
+            if self.stop.is_set():
+                return  # leaving: no decision, no answer (``run`` sends the last zero)
         with self._lock:
             driver.apply_barrier(message)
         out, request = self._control_step(message.t)
@@ -422,6 +436,8 @@ class AgentNode:
         self._publish(out, message.t, message.tick)
 
     def _finish_deferred(self, item: _Deferred) -> None:
+        if self.stop.is_set():
+            return  # leaving: a decision now would only hold the exit
         self._decide_now(item.request, item.message.t)
         self._publish(item.out, item.message.t, item.message.tick)
 
@@ -430,8 +446,10 @@ class AgentNode:
         deadline = time.monotonic() + BARRIER_TIMEOUT_S
         with self._arrived:
             while not self.driver.has_sensors(message):
+                if self.stop.is_set():
+                    return  # leaving (``run`` wakes this wait): not a timeout
                 remaining = deadline - time.monotonic()
-                if remaining <= 0 or self.stop.is_set():
+                if remaining <= 0:
                     self.core.stats.barrier_timeouts += 1
                     log.warning("tick %d: no pose or microphone packet of this tick", message.tick)
                     break
@@ -443,7 +461,9 @@ class AgentNode:
                     # Lost on the way (or never sent to us): the swarm's history has it.
                     self._request(self.core.missing_ranges(message.sent))
                 remaining = min(deadline - time.monotonic(), FETCH_AFTER_S)
-                if deadline - time.monotonic() <= 0 or self.stop.is_set():
+                if self.stop.is_set():
+                    return
+                if deadline - time.monotonic() <= 0:
                     self.core.stats.barrier_timeouts += 1
                     log.warning(
                         "tick %d: %d peer messages did not arrive in %.1f s; going on without",
@@ -479,8 +499,6 @@ class AgentNode:
         self._export_belief(request)
 
     def _decide_in_background(self, request: DecisionRequest) -> None:
-        assert self._executor is not None
-
         def work() -> None:
             started = time.perf_counter()
             try:
@@ -497,7 +515,15 @@ class AgentNode:
                 return
             self._export_belief(request)
 
-        self._executor.submit(work)
+        self._plans.put(work)
+
+    def _plan_loop(self) -> None:
+        """The planner thread: background decisions in order, none begun after the stop."""
+        while (work := self._plans.get()) is not None and not self.stop.is_set():
+            try:
+                work()
+            except Exception:  # the thread must live on for the next decision
+                log.exception("a background decision failed")
 
     def _export_belief(self, request: DecisionRequest) -> None:
         """Publish the belief after a decision, when one is due (never fails the mission)."""
@@ -506,22 +532,29 @@ class AgentNode:
         except Exception:
             log.exception("algorithm %s failed to export its belief", self.core.algorithm.name)
             return
-        if message is not None and self._belief_pub is not None:
-            self._belief_pub.put(encode(message))
+        if message is None or self._belief_pub is None:
+            return
+        with self._publish_lock:
+            if not self._closed:
+                self._belief_pub.put(encode(message))
 
     def _publish(
         self, out: StepOutput, now: float, tick: int, *, commands_only: bool = False
     ) -> None:
         # Peers' messages go first: the counts in the command promise they were sent.
-        if not commands_only:
-            if out.obs is not None:
-                self._obs_pub.put(encode(out.obs))
-            if out.plan is not None:
-                self._plan_pub.put(encode(out.plan))
-        cmd = self.driver.answer(out, now, tick, peers=len(self._peers), repeat=commands_only)
-        self._cmd_pub.put(encode(cmd))
+        with self._publish_lock:
+            if self._closed:
+                return  # the final zero command is out: it stays the last word
+            if not commands_only:
+                if out.obs is not None:
+                    self._obs_pub.put(encode(out.obs))
+                if out.plan is not None:
+                    self._plan_pub.put(encode(out.plan))
+            cmd = self.driver.answer(out, now, tick, peers=len(self._peers), repeat=commands_only)
+            self._cmd_pub.put(encode(cmd))
 
-    def _send_stop(self) -> None:
+    def _send_stop(self, *, final: bool = False) -> None:
+        """Command zero (``STOP_REPEATS`` times); ``final``: and nothing after it, ever."""
         if self._cmd_pub is None:
             return
         now = self.clock.now()
@@ -535,8 +568,12 @@ class AgentNode:
             plans_sent=self.core.plans_sent,
             peers=len(self._peers),
         )
-        for _ in range(STOP_REPEATS):
-            self._cmd_pub.put(encode(stop))
+        with self._publish_lock:
+            if self._closed:
+                return
+            self._closed = final
+            for _ in range(STOP_REPEATS):
+                self._cmd_pub.put(encode(stop))
 
     def _wall_loop(self) -> None:
         period = 1.0 / self.core.settings.control_rate_hz
@@ -567,7 +604,8 @@ class AgentNode:
         keys = self.keys
         drops = self.drops
         simulated = isinstance(self.clock, SimulatedClock)
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
+        planner = threading.Thread(target=self._plan_loop, name="planner", daemon=True)
+        planner.start()
         with open_session(conf) as session:
             self._cmd_pub = fast_publisher(session, keys.cmd(self.robot_id))
             self._obs_pub = session.declare_publisher(keys.obs(self.robot_id))
@@ -628,19 +666,23 @@ class AgentNode:
             self._wait(simulated)
             self.stop.set()
             self._ticks.put(None)  # wakes the control thread if it waits for a tick
+            with self._arrived:
+                self._arrived.notify_all()  # ... or in a barrier (it checks ``stop``)
             leave_check.stop.set()
             supervisor_check.stop.set()
             # Nothing may answer a tick after the stop: first silence the inputs.
             for subscriber in subscribers:
                 subscriber.undeclare()
-            control.join(timeout=2.0)
-            self._send_stop()
+            control.join(timeout=CONTROL_JOIN_S)
+            if control.is_alive():
+                log.info("the control thread is still busy (deciding?): leaving without it")
+            self._send_stop(final=True)  # safety first: zero, before anything else goes
             token.undeclare()
             peers.undeclare()
             supervisor.undeclare()
             history.undeclare()
             self.link_faults.close()
-        self._executor.shutdown(wait=False, cancel_futures=True)
+        self._plans.put(None)  # a decision still running is left to the exit
         self._write_stats()
         return 0
 
@@ -660,9 +702,10 @@ class AgentNode:
 
     def _write_stats(self) -> None:
         stats = self.core.stats
-        report = agent_report(
-            self.core, dropped=self.drops.counts, ended_t=self._ended_t, cpu_s=cpu_seconds()
-        )
+        with self._lock:  # a control thread still deciding may finish meanwhile
+            report = agent_report(
+                self.core, dropped=self.drops.counts, ended_t=self._ended_t, cpu_s=cpu_seconds()
+            )
         log.info(
             "robot %d done: %d decisions, %d samples, %d malformed messages dropped",
             self.robot_id,
