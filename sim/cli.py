@@ -12,8 +12,14 @@ from sim.runtime import SimNode
 from sim.world import World
 from swarm_agent import __version__
 from swarm_agent.config import Case, MissionFile, replace
-from swarm_agent.console import LEVELS, setup_logging, skip_exit_collections, stop_on_signals
-from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.console import (
+    LEVELS,
+    console_main,
+    setup_logging,
+    skip_exit_collections,
+    stop_on_signals,
+)
+from swarm_agent.errors import ConfigError
 from swarm_agent.faults import SIM_KEYS, add_net_fault_argument, link_faults_from
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_config
@@ -64,20 +70,20 @@ def resolve(args: argparse.Namespace) -> tuple[MissionFile, Case, int, int]:
     return replace(mission, sim=sim), case, robots, seed
 
 
+@console_main("swarm-sim")
 def main(argv: list[str] | None = None) -> int:
     """The simulator's program; after a run the garbage collector stays off (see
     ``skip_exit_collections``): call it in a process of its own."""
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "sim")
+    mission, case, robots, seed = resolve(args)
+    keys = Keys(args.namespace or DEFAULT_NAMESPACE)
+    conf = zenoh_config(args)
     try:
-        mission, case, robots, seed = resolve(args)
-        keys = Keys(args.namespace or DEFAULT_NAMESPACE)
-        conf = zenoh_config(args)
         world = World(mission, case, robots=robots, seed=seed)
-        link_faults = link_faults_from(args.net_fault, SIM_KEYS, seed=seed)
-    except (SwarmSearchError, ValueError) as error:
-        print(f"swarm-sim: error: {error}", file=sys.stderr)
-        return 2
+    except ValueError as error:  # robots that cannot be placed apart
+        raise ConfigError("robots", str(error)) from None
+    link_faults = link_faults_from(args.net_fault, SIM_KEYS, seed=seed)
     node = SimNode(
         world,
         mission,

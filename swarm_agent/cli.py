@@ -12,9 +12,15 @@ from threadpoolctl import threadpool_limits
 from swarm_agent import __version__
 from swarm_agent.algorithms import registry
 from swarm_agent.config import MissionFile, load_mission, resolved_instead_of
-from swarm_agent.console import LEVELS, setup_logging, skip_exit_collections, stop_on_signals
+from swarm_agent.console import (
+    LEVELS,
+    console_main,
+    setup_logging,
+    skip_exit_collections,
+    stop_on_signals,
+)
 from swarm_agent.core import build_core
-from swarm_agent.errors import ConfigError, SwarmSearchError
+from swarm_agent.errors import ConfigError
 from swarm_agent.faults import AGENT_KEYS, add_net_fault_argument, link_faults_from
 from swarm_agent.protocol import Keys
 from swarm_agent.runtime import AgentNode
@@ -77,6 +83,7 @@ def _mission_of(args: argparse.Namespace) -> tuple[MissionFile, str, int, int | 
     return mission, algorithm_name, seed, args.robots
 
 
+@console_main("swarm-agent")
 def main(argv: list[str] | None = None) -> int:
     """The agent's program; after a run the garbage collector stays off (see
     ``skip_exit_collections``): call it in a process of its own."""
@@ -89,14 +96,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.id is None:
         parser.error("--id is required")
     setup_logging(args.log_level, f"robot-{args.id}")
+    if args.id < 0:
+        raise ConfigError("--id", "must be 0 or more")
+    if args.seed is not None and args.seed < 0:
+        raise ConfigError("--seed", "must be 0 or more")
+    if args.robots is not None and not 1 <= args.robots <= 64:
+        raise ConfigError("--robots", "must be between 1 and 64")
+    mission, algorithm_name, seed, robots = _mission_of(args)
     try:
-        if args.id < 0:
-            raise ConfigError("--id", "must be 0 or more")
-        if args.seed is not None and args.seed < 0:
-            raise ConfigError("--seed", "must be 0 or more")
-        if args.robots is not None and not 1 <= args.robots <= 64:
-            raise ConfigError("--robots", "must be between 1 and 64")
-        mission, algorithm_name, seed, robots = _mission_of(args)
         core = build_core(
             args.id,
             mission,
@@ -105,12 +112,11 @@ def main(argv: list[str] | None = None) -> int:
             simulated_clock=args.clock == "sim",
             robots=robots,
         )
-        keys = Keys(args.namespace or DEFAULT_NAMESPACE)
-        conf = zenoh_config(args)
-        link_faults = link_faults_from(args.net_fault, AGENT_KEYS, seed=seed * 1000 + args.id)
-    except (SwarmSearchError, ValueError) as error:
-        print(f"swarm-agent: error: {error}", file=sys.stderr)
-        return 2
+    except ValueError as error:  # what the algorithm's constructor refuses
+        raise ConfigError(f"algorithms.{algorithm_name}", str(error)) from None
+    keys = Keys(args.namespace or DEFAULT_NAMESPACE)
+    conf = zenoh_config(args)
+    link_faults = link_faults_from(args.net_fault, AGENT_KEYS, seed=seed * 1000 + args.id)
     node = AgentNode(
         core,
         keys,

@@ -156,4 +156,5 @@ def test_two_missions_on_one_router_do_not_hear_each_other(
     # A beside B is A alone, tick for tick.
     assert {k: getattr(beside, k) for k in COMPARED} == {k: getattr(alone, k) for k in COMPARED}
     counted = ("decisions", "samples")
-    assert [getattr(together["a"].result, k) for k in counted] == [getattr(solo.result, k) for k in counted]
+    paired = [getattr(together["a"].result, k) for k in counted]
+    assert paired == [getattr(solo.result, k) for k in counted]
