@@ -9,9 +9,11 @@ import threading
 import time
 from pathlib import Path
 
+from sim.recording.foxglove_channels import Scene
 from sim.recording.recorder import Recorder
 from sim.recording.writer import RecordingWriter
 from swarm_agent import __version__
+from swarm_agent.config import load_resolved
 from swarm_agent.console import (
     LEVELS,
     console_main,
@@ -26,6 +28,7 @@ from swarm_agent.transport import DEFAULT_NAMESPACE, add_zenoh_arguments, zenoh_
 log = logging.getLogger("record")
 
 EXIT_AFTER_END_S = 0.5
+RESOLVED_FILE = "mission.json"  # what swarm-mission run writes into each run's folder
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,11 +36,21 @@ def build_parser() -> argparse.ArgumentParser:
         prog="swarm-record",
         description=(
             "Record every message of a mission namespace (swarm/NS/**) and the robots' "
-            "liveliness into an MCAP file, as JSON with a JSON Schema per topic "
+            "liveliness into an MCAP file, as JSON with a JSON Schema per topic, and "
+            "the robots, their plans and beliefs in Foxglove's own schemas "
             "(Foxglove opens it; swarm-mission replay summarises and plots it)."
         ),
     )
     parser.add_argument("--out", type=Path, required=True, metavar="FILE", help="MCAP file")
+    parser.add_argument(
+        "--mission",
+        type=Path,
+        metavar="FILE",
+        help=(
+            "a run's resolved mission (JSON): the arena, source and success radius of the "
+            f"Foxglove scene; default: {RESOLVED_FILE} next to --out if there is one"
+        ),
+    )
     parser.add_argument(
         "--exit-on-end",
         action="store_true",
@@ -72,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     # too: two links opened at once between the same peers are resolved by dropping
     # one, and messages sent meanwhile were missing from recordings.
     conf.insert_json5("scouting/gossip/autoconnect", '{"router": [], "peer": ["router"]}')
+    scene = _scene(args.mission, args.out)
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         stream = args.out.open("wb")
@@ -90,14 +104,34 @@ def main(argv: list[str] | None = None) -> int:
     drops = DropCounter(log)
     metadata = {"namespace": namespace, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     with stream:
-        writer = RecordingWriter(stream, drops=drops, metadata=metadata)
+        writer = RecordingWriter(stream, drops=drops, metadata=metadata, scene=scene)
         recorder = Recorder(keys, writer, on_final=on_final, hold_start=args.hold_start)
         recorder.run(conf, stop, str(args.out))
     log.info(
-        "%d messages on %d channels, %d malformed messages dropped, largest backlog %d -> %s",
-        writer.messages, writer.channels, drops.total, recorder.max_backlog, args.out,
+        "%d messages on %d channels, %d malformed messages dropped, largest backlog %d; "
+        "%d Foxglove messages on %d channels -> %s",
+        writer.messages, writer.channels, drops.total, recorder.max_backlog,
+        writer.foxglove_messages, len(writer.foxglove_counts), args.out,
     )  # fmt: skip
     return 0
+
+
+def _scene(mission: Path | None, out: Path) -> Scene:
+    """The Foxglove scene's world from ``--mission``, else from the run folder's resolved
+    mission, else none (the arena then comes from the first belief)."""
+    if mission is not None:
+        return Scene.of(load_resolved(mission))  # a bad file is the user's error: exit 2
+    path = out.parent / RESOLVED_FILE
+    if not path.is_file():
+        log.info("no %s next to %s: the Foxglove scene has no source", RESOLVED_FILE, out)
+        return Scene()
+    try:
+        scene = Scene.of(load_resolved(path))
+    except ConfigError as error:
+        log.warning("the Foxglove scene has no source: %s", error)
+        return Scene()
+    log.info("the Foxglove scene's arena, source and success circle are from %s", path)
+    return scene
 
 
 if __name__ == "__main__":

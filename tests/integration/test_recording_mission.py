@@ -51,14 +51,18 @@ def test_a_lockstep_bs_p_mission_is_recorded_completely(tmp_path: Path) -> None:
     run_dir = Path(result["dir"])
     path = Path(result["recording"])
     assert path == run_dir / "recording.mcap"
-    prefix = f"swarm/{result['namespace']}"
+    prefix = "/swarm"  # topics have no namespace (docs/recordings.md)
 
     # Every key of the mission has a channel with a JSON Schema named after its type.
     with path.open("rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
         assert summary is not None
-        topics = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        topics = {
+            c.topic: summary.schemas[c.schema_id]
+            for c in summary.channels.values()
+            if c.message_encoding == "json"
+        }
         expected = {f"{prefix}/mission", f"{prefix}/clock"} | {
             f"{prefix}/robot/{robot}/{leaf}" for robot in range(ROBOTS) for leaf in ROBOT_LEAVES
         }
@@ -70,14 +74,20 @@ def test_a_lockstep_bs_p_mission_is_recorded_completely(tmp_path: Path) -> None:
         validators = {
             sid: jsonschema.Draft202012Validator(json.loads(schema.data))
             for sid, schema in summary.schemas.items()
+            if schema.encoding == "jsonschema"
         }
         # Every message validates against its channel's schema.
         by_topic: dict[str, list[Any]] = defaultdict(list)
         log_times = []
         running_ns: list[int] = []  # log times of the first running and final states
         tick0_ns: list[int] = []  # log times of every tick-0 clock (the start handshake)
+        derived = 0  # the Foxglove channels' messages (test_recording_foxglove checks them)
         for schema, channel, message in reader.iter_messages(log_time_order=False):
-            assert schema is not None and channel.message_encoding == "json"
+            assert schema is not None
+            if channel.message_encoding == "protobuf":
+                derived += 1
+                continue
+            assert channel.message_encoding == "json"
             document = json.loads(message.data)
             if channel.topic.endswith("/clock") and document["tick"] == 0:
                 tick0_ns.append(message.log_time)
@@ -92,7 +102,8 @@ def test_a_lockstep_bs_p_mission_is_recorded_completely(tmp_path: Path) -> None:
             ):
                 running_ns.append(message.log_time)
     total = sum(len(m) for m in by_topic.values())
-    assert summary.statistics is not None and summary.statistics.message_count == total
+    assert summary.statistics is not None
+    assert summary.statistics.message_count == total + derived
 
     # Nothing published was lost: the simulator's every tick, each robot's pose and
     # microphone packet of every tick, each agent's every command, obs batch and plan.

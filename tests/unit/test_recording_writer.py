@@ -18,9 +18,10 @@ from helpers import example_messages
 from mcap.reader import make_reader
 
 from sim.recording.figures import pick_beliefs
+from sim.recording.jsonform import JsonForm
 from sim.recording.reader import read_recording
 from sim.recording.recorder import Recorder
-from sim.recording.schemas import LIVELINESS_SCHEMA, all_schemas, message_schema
+from sim.recording.schemas import LIVELINESS_SCHEMA, all_schemas, message_schema, topic_of
 from sim.recording.writer import RecordingWriter
 from swarm_agent.protocol import (
     MESSAGE_TYPES,
@@ -29,14 +30,16 @@ from swarm_agent.protocol import (
     Cmd,
     DropCounter,
     Keys,
+    Message,
     MissionState,
     Pose,
     encode,
 )
 
 
-def _as_json(message: msgspec.Struct) -> Any:
-    return json.loads(msgspec.json.encode(message))
+def _as_json(message: Message) -> Any:
+    """The message as a recording holds it (``jsonform``)."""
+    return json.loads(JsonForm().encode(message))
 
 
 def test_every_message_type_has_a_valid_json_schema_its_messages_validate_against() -> None:
@@ -68,7 +71,6 @@ def test_the_schemas_reject_what_the_types_reject() -> None:
                 "x": 0.0,
                 "y": 0.0,
                 "yaw": 0.0,
-                "waypoint": None,
                 "activity": "dancing",
                 "algorithm": "x",
             },
@@ -92,13 +94,13 @@ def test_the_writer_round_trips_through_the_mcap_reader() -> None:
         for robot in (0, 1):
             pose = Pose(t=i * 0.02, x=0.01 * i, y=-0.01 * i, yaw=0.1 * robot)
             assert writer.write(keys.pose(robot), stamp + i, encode(pose))
-            sent.setdefault(keys.pose(robot), []).append(_as_json(pose))
+            sent.setdefault(topic_of(keys.pose(robot)), []).append(_as_json(pose))
     mission = MissionState(phase="running", t=0.0)
     assert writer.write(keys.mission, stamp + 10, encode(mission))
-    sent[keys.mission] = [_as_json(mission)]
+    sent[topic_of(keys.mission)] = [{"version": 1, "phase": "running", "t": 0.0, "reason": ""}]
     writer.write_liveliness(keys.alive(0), stamp + 11, "put")
     writer.write_liveliness(keys.alive(0), stamp + 12, "delete")
-    sent[keys.alive(0)] = [{"kind": "put"}, {"kind": "delete"}]
+    sent[topic_of(keys.alive(0))] = [{"kind": "put"}, {"kind": "delete"}]
     # Skipped and counted: not msgpack, the wrong type, a foreign version, an unknown topic.
     assert not writer.write(keys.pose(0), stamp + 13, b"\xc1 not msgpack")
     assert not writer.write(keys.clock, stamp + 14, encode(mission))
@@ -111,23 +113,30 @@ def test_the_writer_round_trips_through_the_mcap_reader() -> None:
     reader = make_reader(io.BytesIO(stream.getvalue()))
     summary = reader.get_summary()
     assert summary is not None and summary.statistics is not None
-    channels = {c.topic: c for c in summary.channels.values()}
-    assert set(channels) == set(sent)
-    schema_names = {topic: summary.schemas[c.schema_id].name for topic, c in channels.items()}
+    raw = {c.topic: c for c in summary.channels.values() if c.message_encoding == "json"}
+    assert set(raw) == set(sent) == {
+        "/swarm/robot/0/pose", "/swarm/robot/1/pose", "/swarm/mission", "/swarm/robot/0/alive"
+    }, "the topics have no namespace"  # fmt: skip
+    schema_names = {topic: summary.schemas[c.schema_id].name for topic, c in raw.items()}
     assert schema_names == {
-        keys.pose(0): "Pose", keys.pose(1): "Pose", keys.mission: "MissionState",
-        keys.alive(0): "Liveliness",
+        topic_of(keys.pose(0)): "Pose", topic_of(keys.pose(1)): "Pose",
+        topic_of(keys.mission): "MissionState", topic_of(keys.alive(0)): "Liveliness",
     }  # fmt: skip
-    assert len(summary.schemas) == 3, "one schema per message type, shared by channels"
-    for schema in summary.schemas.values():
-        assert schema.encoding == "jsonschema"
+    raw_schemas = {s.name: s for s in summary.schemas.values() if s.encoding == "jsonschema"}
+    assert len(raw_schemas) == 3, "one schema per message type, shared by channels"
+    for schema in raw_schemas.values():
         jsonschema.Draft202012Validator.check_schema(json.loads(schema.data))
-    counts = {channels_by_id.topic: n for channels_by_id, n in (
-        (summary.channels[cid], n) for cid, n in summary.statistics.channel_message_counts.items()
-    )}  # fmt: skip
-    assert counts == {topic: len(messages) for topic, messages in sent.items()}
+    # The poses made Foxglove channels too; the raw counts are the writer's counts.
+    derived = {c.topic for c in summary.channels.values() if c.message_encoding == "protobuf"}
+    assert derived == {"/tf", "/robot/0/pose", "/robot/1/pose", "/scene/robots"}
+    assert writer.foxglove_counts["/tf"] == 10
+    counts = {summary.channels[cid].topic: n
+              for cid, n in summary.statistics.channel_message_counts.items()}  # fmt: skip
+    assert {t: n for t, n in counts.items() if t in raw} == {t: len(m) for t, m in sent.items()}
     received: dict[str, list[Any]] = {}
     for schema, channel, message in reader.iter_messages():
+        if channel.message_encoding == "protobuf":
+            continue
         assert channel.message_encoding == "json"
         document = json.loads(message.data)
         jsonschema.validate(document, json.loads(schema.data))
@@ -182,8 +191,8 @@ def test_the_recorder_queues_on_zenohs_thread_and_writes_everything_at_close(
     assert finals == ["timeout"]
     recording = read_recording(path)
     assert recording.namespace == "queue"
-    assert recording.counts[keys.clock] == 2000
-    assert recording.counts[keys.mission] == 2
+    assert recording.counts[topic_of(keys.clock)] == 2000
+    assert recording.counts[topic_of(keys.mission)] == 2
     assert [kind for _, _, kind in recording.liveliness] == ["put", "delete"]
     assert recording.final == MissionState(phase="timeout", t=40.0)
     assert recording.decoded == 2004
@@ -192,11 +201,12 @@ def test_the_recorder_queues_on_zenohs_thread_and_writes_everything_at_close(
 def test_a_deeply_nested_mission_payload_does_not_escape_the_recorder_callback(
     tmp_path: Path,
 ) -> None:
-    """msgspec raises RecursionError (not DecodeError) for arrays nested ~1000 deep; on
-    Zenoh's thread that escaped Recorder.on_payload."""
+    """msgspec raises RecursionError (not DecodeError) for arrays nested deeper than the
+    interpreter's C recursion limit (about 1,000 on 3.11, 1,500 on 3.12, 8,000 on 3.13,
+    where 1,000 deep decodes); on Zenoh's thread that escaped Recorder.on_payload."""
     keys = Keys("nested")
     payload = msgspec.msgpack.encode({"phase": "found", "t": 1.0, "z": None})[:-1]
-    payload += b"\x91" * 1000 + b"\xc0"
+    payload += b"\x91" * 100_000 + b"\xc0"  # deeper than that limit on every Python we support
     with (tmp_path / "nested.mcap").open("wb") as stream:
         writer = RecordingWriter(stream)
         recorder = Recorder(keys, writer)
