@@ -89,7 +89,7 @@ def test_swarm_record_stops_on_sigint_with_a_complete_file_that_replay_draws(
     assert f"namespace: {namespace}" in stdout
     assert "mission:   found at 5.90 s by robot 1" in stdout
     assert "robots:    1" in stdout
-    assert f"swarm/{namespace}/robot/1/pose" in stdout and f"  {POSES}\n" in stdout
+    assert "/swarm/robot/1/pose" in stdout and f"  {POSES}\n" in stdout  # topics: no namespace
     assert f"{POSES + BELIEFS + 3} messages on 4 channels, {POSES + BELIEFS + 3} decoded" in stdout
     for name in ("run-trajectories", "run-belief-r1"):
         for suffix in ("png", "pdf"):

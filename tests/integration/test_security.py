@@ -36,6 +36,7 @@ from certs import (
 from helpers import Processes, script, wait_for, write_mission
 from mcap.reader import make_reader
 
+from sim.recording.schemas import topic_of
 from swarm_agent.protocol import Cmd, Keys, MissionState, ObsBatch, encode
 from swarm_agent.transport import add_zenoh_arguments, use_small_runtime, zenoh_config
 
@@ -340,8 +341,8 @@ def test_a_mission_runs_over_mutual_tls_and_an_observer_cannot_disturb_it(
         assert stats["phase"] == summary["phase"]
         assert stats["decisions"] > 0
     cmds = _recorded_cmds(recording)
-    assert set(cmds) == {keys.cmd(robot) for robot in range(robots)}
-    assert all(cmd["v"] != 9.5 for cmd in cmds[keys.cmd(0)])
+    assert set(cmds) == {topic_of(keys.cmd(robot)) for robot in range(robots)}
+    assert all(cmd["v"] != 9.5 for cmd in cmds[topic_of(keys.cmd(0))])
     assert spoofs > 5, "the mission ended before the observer could try anything"
 
 
