@@ -61,14 +61,16 @@ def _read(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, Any]]],
 
 
 def test_two_recorded_missions_have_the_same_foxglove_ready_topics(tmp_path: Path) -> None:
+    # The demo mission (examples/demo.toml: 4 robots, bs-r, case C1, the noisy signal,
+    # lockstep), with a belief every second for the belief grids.
     config = write_mission(
         tmp_path / "mission.toml",
         robots=4,
-        time_limit_s=60.0,
-        algorithm="bs-p",
+        time_limit_s=300.0,
+        algorithm="bs-r",
         seed=7,
         cases=(("C1", (0.0, 0.0), SOURCE),),
-        extra="[agent]\nbelief_period_s = 1.0\nbelief_grid = 11\n",
+        extra='[source]\nnoise = "noisy"\n\n[agent]\nbelief_period_s = 1.0\n',
     )
     first = _record(tmp_path, config, "first")
     second = _record(tmp_path, config, "second")
