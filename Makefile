@@ -2,13 +2,14 @@
 #   make demo   # set up .venv, then a headless 4-robot mission over Zenoh
 #   make test   # set up .venv, then the fast tiers (unit, in-process) and a process smoke set
 # `make test-processes` runs the rest of the process and daemon tiers; .ci/run runs both.
+# `make test-pythons` runs the unit tier on every supported Python found (3.11 to 3.13).
 
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-processes bench lint typecheck unit clean
+.PHONY: demo test test-processes bench lint typecheck unit test-pythons clean
 
 FAST_TIERS := (unit or inprocess or smoke) and not bench and not hardware
 PROCESS_TIERS := (processes or daemon) and not smoke and not bench and not hardware
@@ -40,10 +41,38 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
+# The unit tier on each supported interpreter that runs here, each in its own .venv-3.X
+# (made and given ".[dev]" on first use). Interpreters that do not run are named and
+# skipped. With pyenv, make several versions visible at once, e.g.
+#   PYENV_VERSION=3.11.7:3.12.1:3.13.0 make test-pythons
+PYTHONS ?= python3.11 python3.12 python3.13
+UNIT_TIER := unit and not bench and not hardware
+
+test-pythons:
+	@tested=""; skipped=""; failed=""; \
+	for py in $(PYTHONS); do \
+	  if ! $$py -c "import sys" >/dev/null 2>&1; then \
+	    echo "test-pythons: $$py does not run here, skipped"; skipped="$$skipped $$py"; continue; \
+	  fi; \
+	  version=$$($$py -c "import sys; print('%d.%d' % sys.version_info[:2])"); \
+	  venv=.venv-$$version; \
+	  if [ ! -x $$venv/bin/python ]; then \
+	    $$py -m venv $$venv && $$venv/bin/python -m pip install --quiet --upgrade pip || exit 1; \
+	  fi; \
+	  if [ ! $$venv/.installed -nt pyproject.toml ]; then \
+	    $$venv/bin/python -m pip install --quiet -e ".[dev]" && touch $$venv/.installed || exit 1; \
+	  fi; \
+	  echo "test-pythons: $$($$venv/bin/python --version), unit tier"; \
+	  if $$venv/bin/python -m pytest -q -p no:cacheprovider -m "$(UNIT_TIER)" tests/unit; then \
+	    tested="$$tested $$version"; else failed="$$failed $$version"; fi; \
+	done; \
+	echo "test-pythons: passed on:$${tested:- none}; failed on:$${failed:- none}; skipped:$${skipped:- none}"; \
+	[ -z "$$failed" ]
+
 bench: $(STAMP)
 	mkdir -p bench-results
 	$(BIN)/swarm-bench decision --out bench-results/decision.json
 	$(BIN)/python -m pytest -q -m bench -s tests/bench
 
 clean:
-	rm -rf $(VENV) runs bench-results .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .venv-3.* runs bench-results .pytest_cache .mypy_cache .ruff_cache

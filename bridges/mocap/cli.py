@@ -10,7 +10,14 @@ import sys
 from dataclasses import dataclass, field
 
 from bridges.mocap.faults import FaultFilter, Occlusion, parse_fault
-from bridges.mocap.reader import FatalReaderError, ReaderSpec, ReaderSupervisor, where
+from bridges.mocap.reader import (
+    MOCAP_EXTRA,
+    FatalReaderError,
+    ReaderSpec,
+    ReaderSupervisor,
+    client_installed,
+    where,
+)
 from swarm_agent import __version__
 from swarm_agent.config import MOCAP_SYSTEMS, MocapSettings, load_mission
 from swarm_agent.console import LEVELS, console_main, setup_logging, stop_on_signals
@@ -196,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "mocap")
     settings = resolve(args)
+    if not client_installed():  # every system, mock too, is libmotioncapture's
+        raise ConfigError(f"--system {settings.system}", f"needs the mocap extra: {MOCAP_EXTRA}")
     keys = Keys(args.namespace or DEFAULT_NAMESPACE)
     conf = zenoh_config(args)
     from bridges.mocap.node import MocapNode  # noqa: PLC0415 - the node is the heavy part

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import importlib.util
 import logging
 import multiprocessing
 import multiprocessing.connection
@@ -37,6 +38,7 @@ log = logging.getLogger("mocap")
 RawBody = tuple[str, float, float, float, float, float, float, float]
 ReaderState = Literal["waiting", "starting", "connecting", "streaming"]
 
+MOCAP_EXTRA = "pip install 'swarm-search[mocap]'"
 STARTUP_TIMEOUT_S = 15.0  # spawning a child on a busy 2-core machine can take seconds
 KILL_GRACE_S = 0.5
 
@@ -87,6 +89,15 @@ class MotioncaptureSource:
         return bodies
 
 
+def client_installed() -> bool:
+    """Whether the ``motioncapture`` package is there, found without loading its C++
+    client: it is an extra (``[mocap]``) because it has no wheel for every platform."""
+    try:
+        return importlib.util.find_spec("motioncapture") is not None
+    except (ImportError, ValueError):  # a broken parent package or a module without spec
+        return False
+
+
 def connect_motioncapture(spec: ReaderSpec) -> FrameSource:
     import motioncapture  # noqa: PLC0415 - only the child process loads the C++ client
 
@@ -97,7 +108,7 @@ def _classify(spec: ReaderSpec, error: BaseException) -> tuple[bool, str]:
     """(fatal, one-line text) for an exception raised by ``connect``."""
     text = str(error).strip() or type(error).__name__
     if isinstance(error, ImportError):
-        return True, f"cannot load the motioncapture package: {text}"
+        return True, f"cannot load the motioncapture package: {text} ({MOCAP_EXTRA})"
     if "Unknown motion capture type" in text:
         try:
             import motioncapture  # noqa: PLC0415

@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from sim.examples import resolve_mission_path
 from sim.harness import identity
 from sim.harness.executors import check_jobs, dask_address, default_jobs, open_executor
 from sim.harness.outdir import claim, write_text
@@ -337,6 +338,7 @@ def _backend(text: str) -> str:
 
 
 def campaign_command(args: argparse.Namespace) -> int:
+    args.config = resolve_mission_path(args.config)
     mission = load_mission(args.config)
     specs = plan_campaign(
         args.config,
@@ -496,7 +498,9 @@ def add_parsers(commands: Any) -> None:
         ),
     )
     campaign.set_defaults(func=campaign_command)
-    campaign.add_argument("config", type=Path, help="mission file (TOML)")
+    campaign.add_argument(
+        "config", type=Path, help="mission file (TOML), or a built-in name such as paper"
+    )
     campaign.add_argument("--out", type=Path, help="output directory (default: runs/NAME-campaign)")
     campaign.add_argument("--runs", type=int, help="runs per combination (overrides the file)")
     campaign.add_argument("--seed", type=int, help="seed of run 0; run i uses seed + i")

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sim import examples
 from sim.harness import campaign, faultstudy
 from sim.harness.campaign import add_backend_argument
 from sim.harness.faults import parse_run_faults
@@ -52,7 +53,9 @@ def add_run_parser(commands: Any) -> None:
         ),
     )
     run.set_defaults(func=run_command)
-    run.add_argument("config", type=Path, help="mission file (TOML)")
+    run.add_argument(
+        "config", type=Path, help="mission file (TOML), or a built-in name such as paper"
+    )
     run.add_argument("--runs", type=int, help="runs per case (default: mission.runs)")
     run.add_argument("--seed", type=int, help="seed of the first run; run i uses seed + i")
     run.add_argument("--out", type=Path, help="output directory (default: runs/NAME-TIME)")
@@ -88,6 +91,7 @@ SUBCOMMANDS: tuple[Callable[[Any], None], ...] = (
     faultstudy.add_parsers,
     add_scan_parser,
     add_replay_parser,
+    examples.add_parsers,
 )
 
 
@@ -109,6 +113,7 @@ def _check(args: argparse.Namespace, mission: MissionFile) -> tuple[str, int, st
 
 
 def run_command(args: argparse.Namespace) -> int:
+    args.config = examples.resolve_mission_path(args.config)
     mission = load_mission(args.config)
     algorithm, runs, noise, seed = _check(args, mission)
     cases = campaign.select_cases(mission, args.case)

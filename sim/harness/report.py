@@ -8,6 +8,8 @@ nothing about the algorithm: it is counted apart and left out of the times.
 
 from __future__ import annotations
 
+import csv
+import io
 import math
 import statistics
 from collections.abc import Iterable, Sequence
@@ -110,17 +112,21 @@ CSV_HEADERS = (
 
 
 def format_csv(rows: Sequence[Row]) -> str:
-    """The table as CSV with plain numbers (empty where there is none), for other tools."""
+    """The table as CSV with plain numbers (empty where there is none), for other tools.
+
+    Written by the csv module, so a field with a comma, a quote or a line break (an
+    algorithm or noise name is free text) stays one quoted field."""
 
     def number(value: float | None) -> str:
         return "" if value is None or math.isnan(value) else f"{value:.3f}"
 
-    lines = [",".join(CSV_HEADERS)]
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(CSV_HEADERS)
     for r in rows:
-        cells = [
+        writer.writerow([
             r.case, r.algorithm, r.noise, str(r.runs), str(r.successes), str(r.aborted),
             number(r.min_s), number(r.median_s), number(r.max_s), number(r.ideal_s),
             number(r.median_ratio), number(r.max_ratio), str(r.collisions),
-        ]  # fmt: skip
-        lines.append(",".join(cells))
-    return "\n".join(lines) + "\n"
+        ])  # fmt: skip
+    return buffer.getvalue()

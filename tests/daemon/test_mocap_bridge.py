@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import math
 import signal
+import subprocess
 import threading
 import time
 from collections.abc import Iterator
@@ -16,7 +17,15 @@ from pathlib import Path
 import msgspec
 import pytest
 import zenoh
-from helpers import Processes, observer_config, run_script, script, wait_for, wait_for_text
+from helpers import (
+    Processes,
+    child_env,
+    observer_config,
+    run_script,
+    script,
+    wait_for,
+    wait_for_text,
+)
 
 from swarm_agent.protocol import Keys, Pose, Tracking
 
@@ -179,3 +188,23 @@ def test_bad_options_exit_2_with_one_line_naming_the_option(
     assert len(errors) == 1, result.stderr
     assert errors[0].startswith("swarm-mocap-bridge: error: ") and option in errors[0]
     assert "Traceback" not in result.stdout + result.stderr
+
+
+def test_without_the_mocap_extra_the_bridge_names_it_in_one_line(
+    tmp_path: Path, port: int, namespace: str
+) -> None:
+    """The installed script in an interpreter where ``motioncapture`` cannot be imported
+    (a ``sitecustomize`` hides it, as on a host installed without ``[mocap]``)."""
+    (tmp_path / "sitecustomize.py").write_text(
+        "import sys\nsys.modules['motioncapture'] = None\n", encoding="utf-8"
+    )
+    argv = bridge_command(port, namespace, "--system", "vicon", "--host", "127.0.0.1",
+                          "--body", "epuck0=0")  # fmt: skip
+    result = subprocess.run(argv, capture_output=True, text=True, timeout=30, check=False,
+                            stdin=subprocess.DEVNULL,
+                            env=child_env(PYTHONPATH=str(tmp_path)))  # fmt: skip
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert result.stderr == (
+        "swarm-mocap-bridge: error: --system vicon: needs the mocap extra: "
+        "pip install 'swarm-search[mocap]'\n"
+    )

@@ -103,6 +103,9 @@ def _plan_fields(**overrides: Any) -> dict[str, Any]:
 
 _POSE = {"version": 1, "t": 1.0, "x": 0.0, "y": 0.0, "yaw": 0.0}
 _MIC = {"version": 1, "t": 1.0, "amplitudes": [1, 2, 3, 4]}
+# Arrays nested this deep make msgspec raise RecursionError on every supported Python.
+DEEPER_THAN_ANY_LIMIT = 100_000
+_NESTED_NIL = b"\x91" * DEEPER_THAN_ANY_LIMIT + b"\xc0"  # [[[...[nil]...]]]
 
 BAD_PAYLOADS: list[tuple[str, type[Message], bytes]] = [
     ("empty", Pose, b""),
@@ -147,7 +150,9 @@ BAD_PAYLOADS: list[tuple[str, type[Message], bytes]] = [
     ("proximity t NaN", Proximity, _raw({"version": 1, "t": math.nan, "values": [1] * 8})),
     ("obs stamp NaN", ObsBatch, _raw(obs_fields(stamp=math.nan))),
     # msgspec raised RecursionError skipping an unknown field of arrays nested 1000 deep.
-    ("nested unknown field", Pose, _raw({**_POSE, "z": None})[:-1] + b"\x91" * 1000 + b"\xc0"),
+    # Its bound is the interpreter's C recursion limit (about 1,000 on 3.11, 1,500 on 3.12,
+    # 8,000 on 3.13, where 1,000 deep decodes), so nest deeper than any of them.
+    ("nested unknown field", Pose, _raw({**_POSE, "z": None})[:-1] + _NESTED_NIL),
 ]
 
 
