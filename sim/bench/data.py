@@ -28,7 +28,7 @@ IntArray = NDArray[np.int64]
 Point = tuple[float, float]
 BenchNoise = Literal["clean", "noisy"]
 
-PAPER_MISSION = Path(__file__).resolve().parents[2] / "examples" / "paper.toml"
+PAPER_MISSION = Path(__file__).resolve().parents[1] / "examples" / "paper.toml"  # shipped
 """The paper's mission file (arena, p0, nominal speed), next to the package in a checkout."""
 
 SOURCE_XY: Point = (0.85, 0.85)

@@ -20,6 +20,7 @@ from typing import Any
 
 from mcap.reader import make_reader
 
+from sim.examples import resolve_mission_path
 from sim.harness import campaign
 from sim.harness.faults import applied_process_faults
 from sim.harness.outdir import claim, write_text
@@ -89,6 +90,7 @@ def add_parsers(commands: Any) -> None:
 
 
 def faults_command(args: argparse.Namespace) -> int:
+    args.config = resolve_mission_path(args.config)
     mission = load_mission(args.config)
     campaign.check_algorithm(args.algorithm, mission, "--algorithm")
     cases = {c: mission.case(c) if mission.cases else None for c in (args.case, args.long_case)}

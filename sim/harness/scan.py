@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.examples import resolve_mission_path
 from sim.harness.ports import free_tcp_port, unique_namespace
 from sim.harness.runner import BACKENDS, PROCESSES, RunSpec, run_mission
 from sim.maps.field_map import FieldSamples, write_samples
@@ -263,6 +264,7 @@ def _observer_config(port: int) -> Any:
 
 
 def scan_command(args: argparse.Namespace) -> int:
+    args.config = resolve_mission_path(args.config)
     mission = load_mission(args.config)
     case = scan_case(mission, args.case)
     noise = args.noise or mission.source.noise

@@ -128,7 +128,8 @@ def test_two_harnesses_on_one_folder_the_second_is_refused(tmp_path: Path) -> No
                            extra=CAMPAIGN)  # fmt: skip
     out = tmp_path / "out"
     with Processes(tmp_path / "logs") as procs:
-        first = procs.spawn("campaign-1", _campaign(config, out))
+        # Many runs: the first must still hold the folder when the second starts.
+        first = procs.spawn("campaign-1", _campaign(config, out, "--runs", "40"))
         assert wait_for(lambda: len(_results(out)) >= 1, 120.0), first.describe()
         second = run_script(_campaign(config, out), timeout=60.0)
         assert second.returncode == 2, second.stdout + second.stderr
