@@ -625,3 +625,21 @@ def example_messages() -> list[Message]:
         LinkState(t=5.0, state="up", address="127.0.0.1:1000", connects=2, bad_packets=1),
         Tracking(t=5.0, body="epuck0", tracked=False, last_seen=4.7, frames=470, dropped=3),
     ]
+
+
+@contextlib.contextmanager
+def tmpfs(mount: Path, options: str) -> Iterator[Path]:
+    """A small tmpfs at ``mount`` (e.g. ``size=64k``, ``ro,size=64k``): a disk that fills up
+    or is read-only. Root only (permissions do not stop root, so a read-only mount is the
+    honest read-only folder here); otherwise the test is skipped with the reason."""
+    import pytest  # noqa: PLC0415 - helpers is imported outside pytest too
+
+    mount.mkdir(parents=True, exist_ok=True)
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(mount)],
+                          capture_output=True, text=True, check=False)  # fmt: skip
+    if made.returncode != 0:
+        pytest.skip(f"needs root to mount a tmpfs: {made.stderr.strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)

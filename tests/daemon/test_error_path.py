@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from helpers import ROOT, run_script, script, write_mission
+from helpers import ROOT, run_script, script, tmpfs, write_mission
 
 from sim.harness.ports import free_tcp_port
 
@@ -98,18 +98,8 @@ def test_an_out_that_is_a_file_is_one_line(tmp_path: Path) -> None:
 
 @pytest.fixture
 def read_only(tmp_path: Path) -> Iterator[Path]:
-    """A read-only file system (root: a tmpfs mounted read-only; permissions do not stop
-    root, so this is the only honest read-only folder here)."""
-    mount = tmp_path / "ro"
-    mount.mkdir()
-    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(mount)],
-                          capture_output=True, text=True, check=False)  # fmt: skip
-    if made.returncode != 0:
-        pytest.skip(f"needs root to mount a read-only tmpfs: {made.stderr.strip()}")
-    try:
+    with tmpfs(tmp_path / "ro", "ro,size=64k") as mount:
         yield mount
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], check=False)
 
 
 def test_a_read_only_out_is_one_line(tmp_path: Path, read_only: Path) -> None:

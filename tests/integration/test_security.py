@@ -17,7 +17,7 @@ import shutil
 import subprocess
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -64,15 +64,6 @@ ROBOT_LEAVES = (
     "pose", "mic", "cmd", "obs", "plan", "belief", "wheels", "battery", "proximity", "link",
     "tracking",
 )  # fmt: skip
-
-
-@pytest.fixture
-def lab(tmp_path: Path, free_port: Callable[[], int], namespace: str) -> Iterator[Lab]:
-    lab = Lab.start(tmp_path / "tls", free_port(), namespace)
-    try:
-        yield lab
-    finally:
-        lab.close()
 
 
 # -- who may connect -----------------------------------------------------------------------------

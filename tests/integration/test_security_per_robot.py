@@ -16,7 +16,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,15 +28,6 @@ from helpers import Processes, read_json, read_trace, script, write_mission
 from swarm_agent.protocol import Cmd, Keys, encode
 
 GENERATOR = DEPLOY / "make-router-config.py"
-
-
-@pytest.fixture
-def lab(tmp_path: Path, free_port: Callable[[], int], namespace: str) -> Iterator[Lab]:
-    lab = Lab.start(tmp_path / "tls", free_port(), namespace)
-    try:
-        yield lab
-    finally:
-        lab.close()
 
 
 class Tokens:

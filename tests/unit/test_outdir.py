@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from helpers import tmpfs
 
 from sim.harness.outdir import LOCK_FILE, claim, write_text
 from swarm_agent.errors import ConfigError, OutputError
@@ -86,17 +87,9 @@ def test_a_file_as_out_is_one_line(tmp_path: Path) -> None:
 
 @pytest.fixture
 def small_disk(tmp_path: Path) -> Iterator[Path]:
-    """A 64 KiB tmpfs (root only): a disk that fills up and can be made read-only."""
-    mount = tmp_path / "disk"
-    mount.mkdir()
-    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mount)],
-                          capture_output=True, check=False)  # fmt: skip
-    if made.returncode != 0:
-        pytest.skip(f"needs root to mount a tmpfs: {made.stderr.decode().strip()}")
-    try:
+    """A 64 KiB disk that fills up and can be made read-only."""
+    with tmpfs(tmp_path / "disk", "size=64k") as mount:
         yield mount
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], check=False)
 
 
 def test_a_read_only_out_is_one_line(small_disk: Path) -> None:
