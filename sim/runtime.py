@@ -119,7 +119,7 @@ class SimNode:
             return
         with self._cv:
             needed = self.scheduler.on_cmd(robot, cmd, self.world.t)
-            if cmd.tick >= 0:
+            if cmd.lockstep is not None:
                 if self._stepping and needed:
                     self._try_advance()
                 self._cv.notify_all()

@@ -23,7 +23,7 @@ from typing import NamedTuple, Protocol
 
 from swarm_agent.clock import SimulatedClock
 from swarm_agent.core import AgentCore, DecisionRequest, Gap, StepOutput
-from swarm_agent.protocol import Clock, Cmd, MicPacket, MissionPhase, Pose
+from swarm_agent.protocol import Barrier, Clock, Cmd, MicPacket, MissionPhase, Pose
 
 # How many of its latest answers an agent re-sends when the simulator repeats a tick:
 # the simulator waits for tick k - lag_ticks, not k.
@@ -85,14 +85,15 @@ class LockstepScheduler:
         """
         self._latest[robot] = (cmd.v, cmd.omega, t)
         self.peers_seen[robot] = cmd.peers
-        if cmd.tick < 0:
+        barrier = cmd.lockstep
+        if barrier is None:
             return False
         self._answers[robot].setdefault(
-            cmd.tick, Answer(cmd.v, cmd.omega, cmd.obs_sent, cmd.plans_sent)
+            barrier.tick, Answer(cmd.v, cmd.omega, barrier.obs_sent, barrier.plans_sent)
         )
-        if cmd.tick >= self.need:
+        if barrier.tick >= self.need:
             self.lagging.discard(robot)
-        return cmd.tick == self.need
+        return barrier.tick == self.need
 
     def join(self, robot: int, *, running: bool) -> None:
         """An agent is up. One that joins a running mission answers the current tick, not
@@ -309,13 +310,11 @@ class AgentDriver:
 def command(core: AgentCore, v: float, omega: float, now: float, tick: int, *, peers: int) -> Cmd:
     """A ``Cmd`` of ``core``'s robot with the barrier counts as they stand now."""
     pose_t = core.pose.t if core.pose is not None else -1.0
-    return Cmd(
-        t=now,
-        v=v,
-        omega=omega,
-        tick=tick,
-        obs_sent=core.obs_sent,
-        plans_sent=core.plans_sent,
-        peers=peers,
-        pose_t=pose_t,
-    )
+    return Cmd(t=now, v=v, omega=omega, peers=peers, pose_t=pose_t, lockstep=barrier(core, tick))
+
+
+def barrier(core: AgentCore, tick: int) -> Barrier | None:
+    """What an answer to ``tick`` promises (None for a negative tick: the wall clock)."""
+    if tick < 0:
+        return None
+    return Barrier(tick=tick, obs_sent=core.obs_sent, plans_sent=core.plans_sent)

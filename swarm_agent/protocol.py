@@ -39,7 +39,7 @@ from typing import Annotated, Generic, Literal, TypeVar
 
 import msgspec
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # 2: the barrier counts of Cmd moved into Cmd.lockstep
 KEY_ROOT = "swarm"
 
 _NAMESPACE_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -87,25 +87,38 @@ class MicPacket(Message, frozen=True, kw_only=True):
             raise ValueError("mic packet time is not finite")
 
 
-class Cmd(Message, frozen=True, kw_only=True):
-    """Body twist for one robot. ``tick`` answers a lockstep clock tick (-1 in real time).
+class Barrier(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=False):
+    """What a lockstep answer promises: the ``Clock.tick`` it answers, and the obs batches
+    and plans its agent had published before it, which the simulator relays to every peer
+    in ``Clock.sent`` (the barrier of docs/protocol.md)."""
 
-    ``obs_sent`` and ``plans_sent`` count the obs batches and plans the agent had
-    published before this command; the simulator relays them in ``Clock.sent``.
-    ``peers`` is how many peer agents this agent sees; the simulator starts a mission
-    only once every agent sees all the others, so no early message is lost.
-    ``pose_t`` is the stamp of the pose the command was computed from (-1: none), so a
-    bridge can tell, and a benchmark measure, how old the pose behind a wheel command is.
+    tick: int
+    obs_sent: int = 0
+    plans_sent: int = 0
+
+
+class Cmd(Message, frozen=True, kw_only=True):
+    """Body twist for one robot; ``lockstep`` answers a clock tick (None on the wall clock,
+    so a lab command carries nothing of the barrier).
+
+    ``peers`` is how many peer agents this agent sees; the simulator (and the lab's
+    supervisor) starts a mission only once every agent sees all the others, so no early
+    message is lost. ``pose_t`` is the stamp of the pose the command was computed from
+    (-1: none), so a bridge can tell, and a benchmark measure, how old the pose behind a
+    wheel command is.
     """
 
     t: float
     v: float
     omega: float
-    tick: int = -1
-    obs_sent: int = 0
-    plans_sent: int = 0
     peers: int = -1
     pose_t: float = -1.0
+    lockstep: Barrier | None = None
+
+    @property
+    def tick(self) -> int:
+        """The tick this command answers; -1 on the wall clock."""
+        return self.lockstep.tick if self.lockstep is not None else -1
 
     def __post_init__(self) -> None:
         _require_finite("cmd", self.t, self.v, self.omega, self.pose_t)

@@ -28,7 +28,7 @@ from swarm_agent.clock import Clock, SimulatedClock, WallClock
 from swarm_agent.core import AgentCore, DecisionRequest, Gap, StepOutput
 from swarm_agent.faults import LinkFaults
 from swarm_agent.history import parse_range, range_parameters
-from swarm_agent.lockstep import AgentDriver
+from swarm_agent.lockstep import AgentDriver, barrier
 from swarm_agent.protocol import (
     Clock as ClockMessage,
 )
@@ -560,13 +560,7 @@ class AgentNode:
         now = self.clock.now()
         tick = self.clock.tick if isinstance(self.clock, SimulatedClock) else -1
         stop = Cmd(
-            t=now,
-            v=0.0,
-            omega=0.0,
-            tick=tick,
-            obs_sent=self.core.obs_sent,
-            plans_sent=self.core.plans_sent,
-            peers=len(self._peers),
+            t=now, v=0.0, omega=0.0, peers=len(self._peers), lockstep=barrier(self.core, tick)
         )
         with self._publish_lock:
             if self._closed:

@@ -26,6 +26,7 @@ from swarm_agent.algorithms import registry
 from swarm_agent.algorithms.base import AlgorithmContext
 from swarm_agent.config import Arena
 from swarm_agent.protocol import (
+    Barrier,
     Battery,
     Belief,
     Clock,
@@ -571,7 +572,7 @@ def example_messages() -> list[Message]:
     return [
         Pose(t=1.5, x=0.25, y=-0.5, yaw=3.0),
         MicPacket(t=2.0, amplitudes=(0, 1, 2048, 4095)),
-        Cmd(t=3.0, v=0.1, omega=-1.5, tick=42),
+        Cmd(t=3.0, v=0.1, omega=-1.5, lockstep=Barrier(tick=42, obs_sent=3, plans_sent=2)),
         Cmd(t=3.0, v=0.0, omega=0.0),
         ObsBatch(**obs_fields()),
         ObsBatch(**obs_fields(t=[], x=[], y=[], spl=[])),

@@ -4,7 +4,7 @@ A recording stores each topic's schema next to its messages, so a viewer (Foxglo
 script with ``jsonschema``) knows every field without this package. The schemas come
 from ``msgspec.json.schema``, so they say exactly what ``swarm_agent.protocol`` says,
 turned into what Foxglove's JSON Schema parser reads (``foxglove_problems`` lists what
-it does not): the one top-level definition inlined (no ``$ref``), enums typed, nullable
+it does not): every definition inlined (no ``$ref``), enums typed, nullable
 fields plain and not required (absent when None), tuples with named parts objects, other
 tuples arrays of one item type; the messages follow (``jsonform``).
 
@@ -51,13 +51,14 @@ def message_schema(message_type: type[Message]) -> dict[str, Any]:
     else:  # not a plain struct reference: keep msgspec's schema as it is
         schema.update(generated)
         definitions = {}
-    if definitions:  # nested structs, if a message ever has them
-        schema["$defs"] = definitions
-    return _recording_form(schema, name)
+    return _recording_form(schema, name, definitions)
 
 
-def _recording_form(schema: dict[str, Any], name: str) -> dict[str, Any]:
-    """msgspec's schema of ``name`` as its messages are in a recording (``jsonform``)."""
+def _recording_form(
+    schema: dict[str, Any], name: str, definitions: dict[str, Any]
+) -> dict[str, Any]:
+    """msgspec's schema of ``name`` as its messages are in a recording (``jsonform``);
+    nested structs (``Cmd.lockstep``) are inlined from ``definitions``: no ``$ref``."""
     required = list(schema.get("required", []))
     properties = {}
     for field, generated in schema.get("properties", {}).items():
@@ -71,6 +72,12 @@ def _recording_form(schema: dict[str, Any], name: str) -> dict[str, Any]:
             prop = {**kept[0], **rest}
             if field in required:
                 required.remove(field)
+        reference = prop.get("$ref")
+        if isinstance(reference, str) and reference.startswith("#/$defs/"):
+            nested = reference.removeprefix("#/$defs/")
+            rest = {k: v for k, v in prop.items() if k != "$ref"}
+            inlined = _recording_form(dict(definitions[nested]), nested, definitions)
+            prop = {**inlined, **rest}
         properties[field] = _field_form(prop, name, field)
     schema = {**schema, "properties": properties}
     if required:

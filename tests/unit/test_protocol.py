@@ -84,7 +84,9 @@ def test_handler_passes_only_valid_messages() -> None:
 
 def test_unknown_fields_from_a_newer_sender_are_ignored() -> None:
     drops = _drops()
-    payload = _raw({"version": 1, "t": 1.0, "x": 0.0, "y": 0.0, "yaw": 0.0, "quality": 0.9})
+    payload = _raw(
+        {"version": PROTOCOL_VERSION, "t": 1.0, "x": 0.0, "y": 0.0, "yaw": 0.0, "quality": 0.9}
+    )
     assert EdgeDecoder(Pose, drops).decode(KEY, payload) == Pose(t=1.0, x=0.0, y=0.0, yaw=0.0)
     assert drops.total == 0
 
@@ -94,15 +96,15 @@ def test_unknown_fields_from_a_newer_sender_are_ignored() -> None:
 
 def _plan_fields(**overrides: Any) -> dict[str, Any]:
     fields: dict[str, Any] = {
-        "version": 1, "robot": 1, "seq": 1, "t": 0.0, "x": 0.0, "y": 0.0, "yaw": 0.0,
+        "version": PROTOCOL_VERSION, "robot": 1, "seq": 1, "t": 0.0, "x": 0.0, "y": 0.0, "yaw": 0.0,
         "waypoint": None, "activity": "driving", "algorithm": "pso",
     }  # fmt: skip
     fields.update(overrides)
     return fields
 
 
-_POSE = {"version": 1, "t": 1.0, "x": 0.0, "y": 0.0, "yaw": 0.0}
-_MIC = {"version": 1, "t": 1.0, "amplitudes": [1, 2, 3, 4]}
+_POSE = {"version": PROTOCOL_VERSION, "t": 1.0, "x": 0.0, "y": 0.0, "yaw": 0.0}
+_MIC = {"version": PROTOCOL_VERSION, "t": 1.0, "amplitudes": [1, 2, 3, 4]}
 # Arrays nested this deep make msgspec raise RecursionError on every supported Python.
 DEEPER_THAN_ANY_LIMIT = 100_000
 _NESTED_NIL = b"\x91" * DEEPER_THAN_ANY_LIMIT + b"\xc0"  # [[[...[nil]...]]]
@@ -116,8 +118,8 @@ BAD_PAYLOADS: list[tuple[str, type[Message], bytes]] = [
     ("wrong type: clock as pose", Pose, encode(Clock(t=1.0, tick=3, lockstep=True))),
     ("wrong type: pose as mic", MicPacket, encode(Pose(t=1.0, x=0.0, y=0.0, yaw=0.0))),
     ("wrong field type", Pose, _raw({**_POSE, "x": "left"})),
-    ("missing field", Pose, _raw({"version": 1, "t": 1.0, "x": 0.0, "y": 0.0})),
-    ("version 2", Pose, _raw({**_POSE, "version": 2})),
+    ("missing field", Pose, _raw({"version": PROTOCOL_VERSION, "t": 1.0, "x": 0.0, "y": 0.0})),
+    ("a newer version", Pose, _raw({**_POSE, "version": PROTOCOL_VERSION + 1})),
     ("version 0", MissionState, _raw({"version": 0, "phase": "running", "t": 1.0})),
     ("pose x NaN", Pose, _raw({**_POSE, "x": math.nan})),
     ("pose y inf", Pose, _raw({**_POSE, "y": math.inf})),
@@ -128,7 +130,7 @@ BAD_PAYLOADS: list[tuple[str, type[Message], bytes]] = [
     ("three amplitudes", MicPacket, _raw({**_MIC, "amplitudes": [1, 2, 3]})),
     ("five amplitudes", MicPacket, _raw({**_MIC, "amplitudes": [1, 2, 3, 4, 5]})),
     ("amplitude float", MicPacket, _raw({**_MIC, "amplitudes": [1.5, 2, 3, 4]})),
-    ("cmd v NaN", Cmd, _raw({"version": 1, "t": 1.0, "v": math.nan, "omega": 0.0})),
+    ("cmd v NaN", Cmd, _raw({"version": PROTOCOL_VERSION, "t": 1.0, "v": math.nan, "omega": 0.0})),
     ("obs t short", ObsBatch, _raw(obs_fields(t=[1.0, 1.1]))),
     ("obs x long", ObsBatch, _raw(obs_fields(x=[0.1, 0.2, 0.3, 0.4]))),
     ("obs spl empty", ObsBatch, _raw(obs_fields(spl=[]))),
@@ -136,18 +138,50 @@ BAD_PAYLOADS: list[tuple[str, type[Message], bytes]] = [
     ("obs negative robot", ObsBatch, _raw(obs_fields(robot=-1))),
     ("plan bad activity", Plan, _raw(_plan_fields(activity="dancing"))),
     ("plan waypoint of three", Plan, _raw(_plan_fields(waypoint=[0.1, 0.2, 0.3]))),
-    ("mission bad phase", MissionState, _raw({"version": 1, "phase": "paused", "t": 1.0})),
-    ("clock tick as string", Clock, _raw({"version": 1, "t": 1.0, "tick": "3", "lockstep": True})),
+    (
+        "mission bad phase",
+        MissionState,
+        _raw({"version": PROTOCOL_VERSION, "phase": "paused", "t": 1.0}),
+    ),
+    (
+        "clock tick as string",
+        Clock,
+        _raw({"version": PROTOCOL_VERSION, "t": 1.0, "tick": "3", "lockstep": True}),
+    ),
     # A clock message is what an agent's whole control loop runs on: a non-finite time must
     # not get past the edge any more than a non-finite pose or command does.
-    ("clock t NaN", Clock, _raw({"version": 1, "t": math.nan, "tick": 3, "lockstep": True})),
-    ("clock t inf", Clock, _raw({"version": 1, "t": math.inf, "tick": 3, "lockstep": True})),
-    ("clock t negative", Clock, _raw({"version": 1, "t": -0.5, "tick": 3, "lockstep": True})),
+    (
+        "clock t NaN",
+        Clock,
+        _raw({"version": PROTOCOL_VERSION, "t": math.nan, "tick": 3, "lockstep": True}),
+    ),
+    (
+        "clock t inf",
+        Clock,
+        _raw({"version": PROTOCOL_VERSION, "t": math.inf, "tick": 3, "lockstep": True}),
+    ),
+    (
+        "clock t negative",
+        Clock,
+        _raw({"version": PROTOCOL_VERSION, "t": -0.5, "tick": 3, "lockstep": True}),
+    ),
     # Found by fuzzing (tests/unit/test_fuzz_protocol.py): these were accepted or raised.
     # An agent on the wall clock takes now - MissionState.t as its mission start.
-    ("mission t inf", MissionState, _raw({"version": 1, "phase": "running", "t": math.inf})),
-    ("mission t NaN", MissionState, _raw({"version": 1, "phase": "aborted", "t": math.nan})),
-    ("proximity t NaN", Proximity, _raw({"version": 1, "t": math.nan, "values": [1] * 8})),
+    (
+        "mission t inf",
+        MissionState,
+        _raw({"version": PROTOCOL_VERSION, "phase": "running", "t": math.inf}),
+    ),
+    (
+        "mission t NaN",
+        MissionState,
+        _raw({"version": PROTOCOL_VERSION, "phase": "aborted", "t": math.nan}),
+    ),
+    (
+        "proximity t NaN",
+        Proximity,
+        _raw({"version": PROTOCOL_VERSION, "t": math.nan, "values": [1] * 8}),
+    ),
     ("obs stamp NaN", ObsBatch, _raw(obs_fields(stamp=math.nan))),
     # msgspec raised RecursionError skipping an unknown field of arrays nested 1000 deep.
     # Its bound is the interpreter's C recursion limit (about 1,000 on 3.11, 1,500 on 3.12,
@@ -318,7 +352,9 @@ def test_check_namespace_rejects_unsafe_names(name: str) -> None:
 @pytest.mark.parametrize("t", [math.nan, math.inf, -math.inf])
 def test_a_mic_packet_with_a_non_finite_time_is_dropped(t: float) -> None:
     drops = DropCounter(logging.getLogger("test"))
-    payload = msgspec.msgpack.encode({"version": 1, "t": t, "amplitudes": [1, 2, 3, 4]})
+    payload = msgspec.msgpack.encode(
+        {"version": PROTOCOL_VERSION, "t": t, "amplitudes": [1, 2, 3, 4]}
+    )
     assert EdgeDecoder(MicPacket, drops).decode("k/mic", payload) is None
     assert drops.counts["k/mic"] == 1
 

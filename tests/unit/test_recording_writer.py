@@ -25,6 +25,8 @@ from sim.recording.schemas import LIVELINESS_SCHEMA, all_schemas, message_schema
 from sim.recording.writer import RecordingWriter
 from swarm_agent.protocol import (
     MESSAGE_TYPES,
+    PROTOCOL_VERSION,
+    Barrier,
     Belief,
     Clock,
     Cmd,
@@ -97,14 +99,17 @@ def test_the_writer_round_trips_through_the_mcap_reader() -> None:
             sent.setdefault(topic_of(keys.pose(robot)), []).append(_as_json(pose))
     mission = MissionState(phase="running", t=0.0)
     assert writer.write(keys.mission, stamp + 10, encode(mission))
-    sent[topic_of(keys.mission)] = [{"version": 1, "phase": "running", "t": 0.0, "reason": ""}]
+    sent[topic_of(keys.mission)] = [
+        {"version": PROTOCOL_VERSION, "phase": "running", "t": 0.0, "reason": ""}
+    ]
     writer.write_liveliness(keys.alive(0), stamp + 11, "put")
     writer.write_liveliness(keys.alive(0), stamp + 12, "delete")
     sent[topic_of(keys.alive(0))] = [{"kind": "put"}, {"kind": "delete"}]
     # Skipped and counted: not msgpack, the wrong type, a foreign version, an unknown topic.
     assert not writer.write(keys.pose(0), stamp + 13, b"\xc1 not msgpack")
     assert not writer.write(keys.clock, stamp + 14, encode(mission))
-    assert not writer.write(keys.pose(1), stamp + 15, encode(Pose(version=2, t=0, x=0, y=0, yaw=0)))
+    foreign = Pose(version=PROTOCOL_VERSION + 1, t=0, x=0, y=0, yaw=0)
+    assert not writer.write(keys.pose(1), stamp + 15, encode(foreign))
     assert not writer.write(f"{keys.prefix}/robot/0/mystery", stamp + 16, encode(mission))
     writer.finish()
     assert drops.total == 4
@@ -229,7 +234,8 @@ def test_recorder_throughput_callback_and_writer(tmp_path: Path) -> None:
         )
         for robot in range(4):
             payloads.append((keys.pose(robot), encode(Pose(t=t, x=0.1, y=0.2, yaw=0.3))))
-            payloads.append((keys.cmd(robot), encode(Cmd(t=t, v=0.1, omega=0.0, tick=tick))))
+            command = Cmd(t=t, v=0.1, omega=0.0, lockstep=Barrier(tick=tick))
+            payloads.append((keys.cmd(robot), encode(command)))
     with (tmp_path / "speed.mcap").open("wb") as stream:
         recorder = Recorder(keys, RecordingWriter(stream))
         started = time.perf_counter()
