@@ -14,6 +14,7 @@ from typing import Any
 from sim import examples
 from sim.harness import campaign, faultstudy
 from sim.harness.campaign import add_backend_argument
+from sim.harness.export import add_export_parser
 from sim.harness.faults import parse_run_faults
 from sim.harness.outdir import claim, write_text
 from sim.harness.replay import add_parsers as add_replay_parser
@@ -91,6 +92,7 @@ SUBCOMMANDS: tuple[Callable[[Any], None], ...] = (
     faultstudy.add_parsers,
     add_scan_parser,
     add_replay_parser,
+    add_export_parser,
     examples.add_parsers,
 )
 
