@@ -18,7 +18,6 @@ import logging
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
 
 from threadpoolctl import threadpool_limits
 
@@ -28,7 +27,7 @@ from swarm_agent.config import Case, MissionFile
 from swarm_agent.core import AgentCore, build_core
 from swarm_agent.lockstep import AgentDriver, LockstepScheduler, TickStep
 from swarm_agent.protocol import Clock, MicPacket, MissionPhase, MissionState, Pose
-from swarm_agent.report import agent_report, cpu_seconds
+from swarm_agent.report import AgentReport, agent_report, cpu_seconds
 from swarm_agent.summary import MissionSummary
 
 log = logging.getLogger("sim.engine")
@@ -42,7 +41,7 @@ class EngineRun:
     in the same form as the processes write them (``sim.json``, ``agent-N.json``)."""
 
     summary: MissionSummary
-    reports: list[dict[str, Any]] = field(default_factory=list)
+    reports: list[AgentReport] = field(default_factory=list)
 
 
 class InProcessMission:

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+import msgspec
 
 from swarm_agent.algorithms import registry
 from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
@@ -69,9 +71,8 @@ class DecisionRequest:
     export_belief: bool = False
 
 
-@dataclass
-class AgentStats:
-    """Counters an agent reports at exit."""
+class AgentStats(msgspec.Struct, kw_only=True):
+    """Counters an agent reports at exit (``swarm_agent.report.AgentReport`` adds the rest)."""
 
     decisions: int = 0
     decision_wall_s: float = 0.0
@@ -92,7 +93,7 @@ class AgentStats:
     stale_peers_forgotten: int = 0
     supervisor_stops: int = 0
     # (robot, clock time, why) whenever a peer's plan stopped counting: it left, or hung.
-    peers_forgotten: list[tuple[int, float, str]] = field(default_factory=list)
+    peers_forgotten: list[tuple[int, float, str]] = []
 
 
 def _finite_point(point: object) -> tuple[float, float] | None:

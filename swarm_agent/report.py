@@ -2,12 +2,36 @@
 
 from __future__ import annotations
 
-import dataclasses
 import resource
 from collections.abc import Mapping
-from typing import Any
 
-from swarm_agent.core import AgentCore
+import msgspec
+
+from swarm_agent.core import AgentCore, AgentStats
+
+
+class AgentReport(AgentStats, kw_only=True):
+    """The agent's counters (``AgentStats``) and what it holds at the end.
+
+    ``obs_stamps`` are its own batches' send times by seq, ``held_obs`` the seqs it holds
+    of every robot (runs ``[first, stop)``, keyed by robot id as text): whether every
+    observation reached every peer can be read off the reports.
+    """
+
+    robot: int
+    algorithm: str
+    phase: str
+    abort_reason: str = ""  # when this agent ended the mission itself
+    dropped_messages: dict[str, int] = {}
+    dropped_total: int = 0
+    signal_dropped: int = 0
+    signal_accepted: int = 0
+    cpu_s: float = 0.0
+    plans_sent: int = 0
+    obs_sent: int = 0
+    ended_t: float | None = None
+    obs_stamps: list[float] = []
+    held_obs: dict[str, list[tuple[int, int]]] = {}
 
 
 def cpu_seconds() -> float:
@@ -22,26 +46,29 @@ def agent_report(
     dropped: Mapping[str, int],
     ended_t: float | None,
     cpu_s: float,
-) -> dict[str, Any]:
-    """The agent's counters and what it holds, as JSON values."""
+) -> AgentReport:
+    """The agent's counters and what it holds."""
     robot = core.robot_id
     own = core.archive.batches.get(robot, {})
-    return {
-        "robot": robot,
-        "algorithm": core.algorithm.name,
-        "phase": core.phase,
-        "abort_reason": core.abort_reason,  # when this agent ended it itself
-        "dropped_messages": dict(dropped),
-        "dropped_total": sum(dropped.values()),
-        "signal_dropped": core.pipeline.dropped,
-        "signal_accepted": core.pipeline.accepted,
-        "cpu_s": cpu_s,
-        "plans_sent": core.plans_sent,
-        "obs_sent": core.obs_sent,
-        "ended_t": ended_t,
-        # Own batches' send times by seq, and the seqs held of every robot: whether
-        # every observation reached every peer can be read off the reports.
-        "obs_stamps": [own[seq].stamp for seq in sorted(own)],
-        "held_obs": {str(r): runs for r, runs in core.archive.held_runs().items()},
-        **dataclasses.asdict(core.stats),
-    }
+    return AgentReport(
+        **msgspec.structs.asdict(core.stats),
+        robot=robot,
+        algorithm=core.algorithm.name,
+        phase=core.phase,
+        abort_reason=core.abort_reason,
+        dropped_messages=dict(dropped),
+        dropped_total=sum(dropped.values()),
+        signal_dropped=core.pipeline.dropped,
+        signal_accepted=core.pipeline.accepted,
+        cpu_s=cpu_s,
+        plans_sent=core.plans_sent,
+        obs_sent=core.obs_sent,
+        ended_t=ended_t,
+        obs_stamps=[own[seq].stamp for seq in sorted(own)],
+        held_obs={str(r): list(runs) for r, runs in core.archive.held_runs().items()},
+    )
+
+
+def encode_report(report: AgentReport) -> bytes:
+    """The report as indented JSON, as ``--stats`` writes it."""
+    return msgspec.json.format(msgspec.json.encode(report), indent=2) + b"\n"

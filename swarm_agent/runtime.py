@@ -11,7 +11,6 @@ Two ways to be driven:
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import queue
@@ -44,7 +43,7 @@ from swarm_agent.protocol import (
     Pose,
     encode,
 )
-from swarm_agent.report import agent_report, cpu_seconds
+from swarm_agent.report import agent_report, cpu_seconds, encode_report
 from swarm_agent.transport import (
     LeaveCheck,
     fast_publisher,
@@ -709,4 +708,4 @@ class AgentNode:
         )
         if self.stats_path is not None:
             self.stats_path.parent.mkdir(parents=True, exist_ok=True)
-            self.stats_path.write_text(json.dumps(report, indent=2) + "\n")
+            self.stats_path.write_bytes(encode_report(report))

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import logging
 import math
 import signal
@@ -46,6 +45,7 @@ from swarm_agent.config import (
 from swarm_agent.errors import ConfigError
 from swarm_agent.faults import BRIDGE_TARGET, SIM_TARGET, Fault, ProcessFault
 from swarm_agent.protocol import Keys
+from swarm_agent.report import AgentReport, encode_report
 from swarm_agent.summary import (
     AgentTotals,
     MissionSummary,
@@ -129,7 +129,7 @@ class RunOutcome:
     result: RunResult
     summary: MissionSummary | None = None
     # In-process runs: the agents' reports, for ``store_run`` to write.
-    reports: list[dict[str, Any]] = field(default_factory=list)
+    reports: list[AgentReport] = field(default_factory=list)
 
 
 def lease_ms(spec: RunSpec) -> int:
@@ -296,7 +296,7 @@ def simulate(spec: RunSpec, resolved: ResolvedMission) -> RunOutcome:
             run_dir=None, phase="aborted", reason=f"the engine failed: {error}",
         )  # fmt: skip
         return RunOutcome(spec, result)
-    totals = [msgspec.convert(report, AgentTotals) for report in run.reports]
+    totals = [msgspec.convert(report, AgentTotals, from_attributes=True) for report in run.reports]
     result = build_result(
         spec,
         run.summary,
@@ -317,7 +317,7 @@ def store_run(outcome: RunOutcome, out_dir: Path) -> RunOutcome:
     if outcome.summary is not None:
         write_summary(run_dir / SUMMARY_FILES[INPROCESS], outcome.summary)
     for robot, report in enumerate(outcome.reports):
-        (run_dir / f"agent-{robot}.json").write_text(json.dumps(report, indent=2) + "\n")
+        (run_dir / f"agent-{robot}.json").write_bytes(encode_report(report))
     outcome.result.dir = str(run_dir)
     return outcome
 
