@@ -22,6 +22,8 @@ DAEMONS: dict[str, list[str]] = {
     "swarm-sim": ["--config", str(DEMO)],
     "swarm-record": ["--out", "{tmp}/r.mcap"],
     "swarm-supervisor": ["--config", str(LAB)],
+    "swarm-view": ["--port", "0"],
+    "swarm-ros-mirror": [],
     "swarm-epuck-bridge": ["--config", str(LAB)],
     "swarm-mocap-bridge": ["--config", str(LAB), "--system", "mock"],
     "swarm-fake-epuck": [

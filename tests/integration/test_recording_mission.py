@@ -119,7 +119,7 @@ def test_a_lockstep_bs_p_mission_is_recorded_completely(tmp_path: Path) -> None:
         poses = {round(m["t"], 6) for m in by_topic[f"{robot_key}/pose"]}
         mics = {round(m["t"], 6) for m in by_topic[f"{robot_key}/mic"]}
         assert poses == clock_times and mics == clock_times, f"robot {robot}"
-        cmd_ticks = {m["tick"] for m in by_topic[f"{robot_key}/cmd"]}
+        cmd_ticks = {m["lockstep"]["tick"] for m in by_topic[f"{robot_key}/cmd"]}
         assert cmd_ticks == set(range(max(cmd_ticks) + 1)), f"robot {robot}: a command is missing"
         assert max(cmd_ticks) >= sim["ticks"] - 3
         obs = [m["seq"] for m in by_topic[f"{robot_key}/obs"]]
