@@ -19,6 +19,13 @@ algorithms = ["bs-p"]
 noise = ["noisy"]
 runs = 3
 """
+# The folder and resume checks need runs, not a planner: random walk is the cheapest.
+QUICK = """
+[campaign]
+algorithms = ["random-walk"]
+noise = ["noisy"]
+runs = 3
+"""
 
 
 def _results(out: Path) -> list[dict[str, object]]:
@@ -89,8 +96,8 @@ def _campaign(config: Path, out: Path, *args: str) -> list[str]:
 
 
 def test_resume_with_another_seed_is_refused_or_run_again_never_mixed(tmp_path: Path) -> None:
-    config = write_mission(tmp_path / "m.toml", algorithm="bs-p", time_limit_s=60.0,
-                           extra=CAMPAIGN)  # fmt: skip
+    config = write_mission(tmp_path / "m.toml", algorithm="random-walk", time_limit_s=20.0,
+                           extra=QUICK)  # fmt: skip
     out = tmp_path / "out"
     first = run_script(_campaign(config, out, "--runs", "2"), timeout=180.0)
     assert first.returncode == 0, first.stdout + first.stderr
@@ -110,8 +117,8 @@ def test_resume_with_another_seed_is_refused_or_run_again_never_mixed(tmp_path: 
 
 def test_run_never_writes_into_a_campaigns_folder(tmp_path: Path) -> None:
     """``run --out`` on a campaign folder cut its results.json from 3 rows to 1."""
-    config = write_mission(tmp_path / "m.toml", algorithm="bs-p", time_limit_s=60.0,
-                           extra=CAMPAIGN)  # fmt: skip
+    config = write_mission(tmp_path / "m.toml", algorithm="random-walk", time_limit_s=20.0,
+                           extra=QUICK)  # fmt: skip
     out = tmp_path / "out"
     assert run_script(_campaign(config, out, "--runs", "2"), timeout=180.0).returncode == 0
     before = (out / "results.json").read_text()
@@ -124,8 +131,8 @@ def test_run_never_writes_into_a_campaigns_folder(tmp_path: Path) -> None:
 
 
 def test_two_harnesses_on_one_folder_the_second_is_refused(tmp_path: Path) -> None:
-    config = write_mission(tmp_path / "m.toml", algorithm="bs-p", time_limit_s=60.0,
-                           extra=CAMPAIGN)  # fmt: skip
+    config = write_mission(tmp_path / "m.toml", algorithm="random-walk", time_limit_s=20.0,
+                           extra=QUICK)  # fmt: skip
     out = tmp_path / "out"
     with Processes(tmp_path / "logs") as procs:
         # Many runs: the first must still hold the folder when the second starts.

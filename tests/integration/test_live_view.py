@@ -92,10 +92,13 @@ class FoxgloveClient:
 
 
 def _mission(tmp_path: Path) -> tuple[Path, Path, ResolvedMission]:
+    # A mission that cannot end early (1 mm success radius): a quick find ended some runs
+    # before robot 0's first belief. It ends by timeout, with about 30 beliefs per robot.
     config = write_mission(
         tmp_path / "mission.toml",
         robots=ROBOTS,
-        time_limit_s=120.0,
+        time_limit_s=30.0,
+        success_radius_m=0.001,
         algorithm="bs-p",
         seed=7,
         cases=(("far", START, SOURCE),),
