@@ -77,7 +77,7 @@ def export_command(args: argparse.Namespace) -> int:
     except ImportError as error:
         if error.name is None or not error.name.startswith("rosbags"):
             raise
-        raise ConfigError("export", EXTRA_HINT) from None
+        raise ConfigError("--rosbag2", EXTRA_HINT) from None
     try:
         namespace = ros2.check_ros_namespace(args.ros_namespace)
     except ValueError as error:

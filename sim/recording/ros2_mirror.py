@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError as error:
         if error.name is None or not error.name.startswith("rosbags"):
             raise
-        raise ConfigError("swarm-ros-mirror", EXTRA_HINT) from None
+        raise ConfigError("rosbags", EXTRA_HINT) from None
     try:
         ros_namespace = ros2.check_ros_namespace(args.ros_namespace)
     except ValueError as error:

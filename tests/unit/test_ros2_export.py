@@ -170,7 +170,7 @@ def test_without_the_extra_export_names_it_in_one_line(
     argv = ["export", "--rosbag2", str(tmp_path / "bag"), str(tmp_path / "recording.mcap")]
     assert mission_main(argv) == 2
     assert capsys.readouterr().err == (
-        "swarm-mission: error: export: needs the ros extra: pip install 'swarm-search[ros]'\n"
+        "swarm-mission: error: --rosbag2: needs the ros extra: pip install 'swarm-search[ros]'\n"
     )
 
 
@@ -231,7 +231,7 @@ def test_without_the_extra_the_mirror_names_it_in_one_line(
         monkeypatch.setitem(sys.modules, name, None)
     assert mirror_main(["--namespace", "unit", "--no-multicast"]) == 2
     assert capsys.readouterr().err == (
-        "swarm-ros-mirror: error: swarm-ros-mirror: needs the ros extra: "
+        "swarm-ros-mirror: error: rosbags: needs the ros extra: "
         "pip install 'swarm-search[ros]'\n"
     )
 
