@@ -459,7 +459,10 @@ def rerun_command(args: argparse.Namespace) -> int:
         raise ConfigError("RUN_ID", f"no run {args.run_id!r} in {args.dir / RESULTS} ({known}...)")
     if not row.spec:
         raise ConfigError("RUN_ID", f"{args.run_id} was recorded before runs kept their spec")
-    spec = RunSpec.from_dict(row.spec)
+    try:
+        spec = RunSpec.from_dict(row.spec)
+    except (KeyError, TypeError, ValueError) as error:
+        raise ConfigError("RUN_ID", f"{args.run_id}: its spec cannot be read ({error})") from None
     mission = load_mission(spec.config)
     out: Path = args.out or args.dir / "reruns" / time.strftime("%Y%m%d-%H%M%S")
     stop = threading.Event()
@@ -469,7 +472,6 @@ def rerun_command(args: argparse.Namespace) -> int:
     if not rerun:
         return 130
     result = rerun[0]
-    write_results(out, [result])
     same = (
         result.outcome == row.outcome
         and abs(result.mission_time_s - row.mission_time_s) < 1e-9

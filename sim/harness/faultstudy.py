@@ -24,7 +24,8 @@ from sim.examples import resolve_mission_path
 from sim.harness import campaign
 from sim.harness.faults import applied_process_faults
 from sim.harness.outdir import claim, write_text
-from sim.harness.results import RunResult
+from sim.harness.results import RESULTS, RunResult, read_results
+from sim.harness.resume import Fingerprints, resume
 from sim.harness.runner import RunSpec, check_room
 from swarm_agent.config import Case, MissionFile, load_mission
 from swarm_agent.console import LEVELS, stop_on_signals
@@ -115,10 +116,14 @@ def _scenarios(
     cases: dict[str, Case | None],
     stop: threading.Event,
 ) -> list[dict[str, Any]]:
-    """Every scenario's runs in its own folder under the claimed ``--out``; the rows."""
-    rows = []
+    """Every scenario's runs in its own folder under the claimed ``--out``; the rows.
+
+    Every scenario is planned and checked (starts, rows to resume) before the first runs,
+    so a bad one is refused at once, not after the others have run.
+    """
+    planned = []
     for name, faults, clock, long_case in SCENARIOS:
-        if (args.only and name not in args.only) or stop.is_set():
+        if args.only and name not in args.only:
             continue
         case_name = args.long_case if long_case else args.case
         case = cases[case_name]
@@ -142,10 +147,17 @@ def _scenarios(
         for spec in specs:
             check_room(spec, mission)
         out = args.out / name.replace(" ", "-").replace(":", "-").replace("@", "-at-")
-        out.mkdir(exist_ok=True)
-        results = campaign.execute(
-            specs, mission, out, stop, results=campaign.read_results(out), force=args.force
-        )
+        previous = read_results(out)
+        resume(specs, previous, Fingerprints(), where=out / RESULTS, force=args.force)
+        planned.append((name, case_name, specs, out, previous))
+    rows = []
+    for name, case_name, specs, out, previous in planned:
+        if stop.is_set():
+            break
+        with claim(out, "faults"):  # a scenario's folder is the study's, not a run's
+            results = campaign.execute(
+                specs, mission, out, stop, results=previous, force=args.force
+            )
         rows.append(scenario_row(name, case_name, results))
     write_text(args.out / "faults.json", json.dumps(rows, indent=2) + "\n")
     write_text(args.out / "faults.md", format_rows(rows) + "\n")

@@ -79,7 +79,11 @@ def _owner(lock: Path) -> dict[str, object]:
 
 
 def _legacy_command(out: Path) -> str | None:
-    """Which command wrote a folder made before lock files, from the files it left."""
+    """Which command wrote a folder made before lock files, from the files it left (a
+    fault study's scenario folders are the study's)."""
+    parent = out.resolve().parent
+    if (parent / "faults.json").exists() or _owner(parent / LOCK_FILE).get("command") == "faults":
+        return "faults" if (out / "results.json").exists() else None
     if (out / "campaign.json").exists():
         return "campaign"
     if (out / "faults.json").exists():

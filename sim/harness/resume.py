@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,10 +19,11 @@ from pathlib import Path
 import msgspec
 
 from sim.harness.results import RunResult
-from sim.harness.runner import RunSpec
+from sim.harness.runner import FAKE_EPUCK, RunSpec
 from swarm_agent import __version__
 from swarm_agent.config import (
     CampaignSettings,
+    LabSettings,
     MissionFile,
     MissionSettings,
     load_mission,
@@ -35,6 +37,7 @@ COMPARED = (
     "case_in_file", "extra_agent_args", "backend", "faults",
 )  # fmt: skip
 PACKAGES = ("swarm_agent", "sim", "bridges")
+NOT_PLANNED = "not in this plan"
 
 
 class ResumeError(SwarmSearchError):
@@ -56,17 +59,22 @@ def code_digest() -> str:
 def _mission_digest(mission: MissionFile, spec: RunSpec) -> str:
     """The part of a mission file that one case's runs depend on: what the spec overrides
     (seed, team, algorithm, noise, ...) is compared as spec fields instead."""
+    csv = mission.source.measured_csv
     own = replace(
         mission,
         mission=MissionSettings(success_radius_m=mission.mission.success_radius_m),
-        source=replace(mission.source, noise="clean"),
+        # The field's file by its content (below), not by where the checkout is.
+        source=replace(mission.source, noise="clean", measured_csv=csv and Path(csv).name),
         sim=replace(mission.sim, clock="lockstep") if spec.clock else mission.sim,
+        algorithms={spec.algorithm: mission.algorithms.get(spec.algorithm, {})},
         cases=[mission.case(spec.case)] if spec.case_in_file else [],
         campaign=CampaignSettings(),
+        lab=mission.lab if spec.backend == FAKE_EPUCK else LabSettings(),
     )
-    digest = hashlib.sha256(msgspec.json.encode(own))
-    if mission.source.measured_csv is not None:
-        digest.update(Path(mission.source.measured_csv).read_bytes())
+    text = json.dumps(msgspec.to_builtins(own), sort_keys=True)  # table order does not count
+    digest = hashlib.sha256(text.encode())
+    if csv is not None:
+        digest.update(Path(csv).read_bytes())
     return digest.hexdigest()[:16]
 
 
@@ -92,7 +100,10 @@ def changes(row: RunResult, spec: RunSpec, fingerprint: dict[str, str]) -> list[
     old = row.fingerprint
     if old is None or not row.spec:
         return ["made before runs kept a fingerprint"]
-    was = RunSpec.from_dict(row.spec).to_dict()
+    try:
+        was = RunSpec.from_dict(row.spec).to_dict()
+    except (KeyError, TypeError, ValueError):
+        return ["its spec cannot be read"]
     now = spec.to_dict()
     found = [f"{key} {was[key]!r} -> {now[key]!r}" for key in COMPARED if was[key] != now[key]]
     if old.get("mission") != fingerprint["mission"]:
@@ -130,13 +141,20 @@ def resume(
     for row in previous:
         spec = planned.get(row.run_id)
         if spec is None:
-            stale.append((row.run_id, ["not in this plan"]))
+            stale.append((row.run_id, [NOT_PLANNED]))
             continue
         found = changes(row, spec, fingerprints.of(spec))
         if found:
             stale.append((spec.run_id, found))
         else:
             kept.append(row)
+    unplanned = [run_id for run_id, found in stale if found == [NOT_PLANNED]]
+    if unplanned:  # nothing to run again: --force would only lose them
+        raise ResumeError(
+            f"--out: {len(unplanned)} of the {len(previous)} runs in {where} are not in this "
+            f"plan (e.g. {unplanned[0]}); choose a new --out (--force does not drop rows this "
+            "plan cannot make again)"
+        )
     if stale and not force:
         run_id, found = stale[0]
         raise ResumeError(

@@ -21,6 +21,7 @@ from sim.recording.reader import RecordingError
 from sim.recording.ros2 import DEFAULT_ROS_NAMESPACE, Ros2Mapper, serialize
 from sim.recording.schemas import leaf_of
 from sim.recording.writer import MESSAGE_ENCODING
+from swarm_agent.errors import OutputError
 from swarm_agent.protocol import MESSAGE_TYPES, Message
 
 log = logging.getLogger(__name__)
@@ -76,9 +77,11 @@ def export_rosbag2(
                     )
                 writer.write(connection, log_time, serialize(mapper.store, ros))
                 counts[ros.topic] += 1
-    except (RecordingError, WriterError):
+    except BaseException as error:  # a bad recording, the writer, a full disk, Ctrl-C
         writer.abort()
-        _remove(out)
+        _remove(out)  # no half bag left behind
+        if isinstance(error, WriterError):
+            raise OutputError(f"cannot write {out}: {error}") from None
         raise
     writer.close()
     log.debug("%s -> %s: %d messages", recording, out, sum(counts.values()))

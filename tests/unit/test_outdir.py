@@ -107,3 +107,18 @@ def test_a_full_disk_is_one_line_and_leaves_no_half_file(small_disk: Path) -> No
         write_text(results, "x" * 200_000)
     assert results.read_text() == "[]\n"  # the last good file stands
     assert sorted(p.name for p in small_disk.iterdir()) == ["results.json"]
+
+
+def test_a_fault_studys_scenario_folder_is_the_studys(tmp_path: Path) -> None:
+    """``run --out STUDY/SCENARIO`` would replace that scenario's rows."""
+    study = tmp_path / "study"
+    with claim(study, "faults"), claim(study / "kill-1-at-10", "faults"):
+        pass
+    assert "results of swarm-mission faults" in _refusal(study / "kill-1-at-10", "run")
+    legacy = tmp_path / "old-study"  # before lock files: faults.json beside the scenarios
+    (legacy / "none").mkdir(parents=True)
+    (legacy / "faults.json").write_text("[]\n")
+    (legacy / "none" / "results.json").write_text("[]\n")
+    assert "results of swarm-mission faults" in _refusal(legacy / "none", "campaign")
+    with claim(legacy / "none", "faults"):
+        pass

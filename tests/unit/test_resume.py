@@ -87,13 +87,41 @@ def test_rows_of_other_code_or_of_no_plan_are_refused(config: Path, tmp_path: Pa
     assert "not in this plan" in _refusal(specs[:1], _rows(specs), tmp_path)
     legacy = [_row(specs[0])]  # no fingerprint
     assert "made before runs kept a fingerprint" in _refusal(specs, legacy, tmp_path)
+    unreadable = [_row(specs[0], fingerprint={"mission": "", "code": "", "version": ""})]
+    unreadable[0].spec = {"case": "A"}
+    assert "its spec cannot be read" in _refusal(specs, unreadable, tmp_path)
 
 
-def test_force_drops_what_differs_and_runs_it_again(config: Path, tmp_path: Path) -> None:
-    old = _rows(_specs(config, runs=3))
+def test_force_runs_again_what_differs_but_never_drops_rows_it_cannot_make(
+    config: Path, tmp_path: Path
+) -> None:
+    old = _rows(_specs(config, runs=2))
     specs = _specs(config, runs=2)
     specs[1] = dataclasses.replace(specs[1], seed=99)
     plan = resume(specs, old, Fingerprints(), where=tmp_path, force=True)
     assert plan.kept == old[:1]
     assert plan.todo == [specs[1]]
-    assert plan.dropped == 2  # run 1 (another seed) and run 2 (not planned)
+    assert plan.dropped == 1
+    more = _rows(_specs(config, runs=3))  # run 2 is not in a 2-run plan: nothing re-makes it
+    with pytest.raises(ResumeError, match=r"not in this plan.*--force does not drop"):
+        resume(_specs(config, runs=2), more, Fingerprints(), where=tmp_path, force=True)
+
+
+def test_other_algorithms_tables_their_order_and_the_checkouts_place_do_not_count(
+    tmp_path: Path,
+) -> None:
+    (tmp_path / "field.csv").write_text("x,y,spl\n0,0,60\n1,1,61\n0,1,60.5\n")
+    body = '[source]\nkind = "measured"\nmeasured_csv = "field.csv"\n'
+    tables = '[algorithms.pso]\ninertia = 0.5\n[algorithms.bs-p]\nfit_points = 80\n'
+    first = write_mission(tmp_path / "m.toml", extra=body + tables)
+    rows = _rows(_specs(first))
+    # Elsewhere (another checkout), other algorithms' tables changed and reordered.
+    moved = tmp_path / "elsewhere"
+    moved.mkdir()
+    (moved / "field.csv").write_text((tmp_path / "field.csv").read_text())
+    swapped = '[algorithms.bs-p]\nfit_points = 80\n[algorithms.pso]\ninertia = 0.9\n'
+    second = write_mission(moved / "m.toml", extra=body + swapped)
+    prints = Fingerprints()
+    assert [prints.of(s) for s in _specs(second)] == [r.fingerprint for r in rows]
+    (moved / "field.csv").write_text("x,y,spl\n0,0,70\n1,1,61\n0,1,60.5\n")
+    assert Fingerprints().of(_specs(second)[0]) != rows[0].fingerprint  # its content counts
