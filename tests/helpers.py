@@ -644,3 +644,17 @@ def tmpfs(mount: Path, options: str) -> Iterator[Path]:
         yield mount
     finally:
         subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def write_demo_mission(path: Path) -> Path:
+    """The demo mission's settings (examples/demo.toml: 4 robots, bs-r, case C1, the noisy
+    signal, lockstep) with a belief every second: what a recording test records."""
+    return write_mission(
+        path,
+        robots=4,
+        time_limit_s=300.0,
+        algorithm="bs-r",
+        seed=7,
+        cases=(("C1", (0.0, 0.0), (0.85, 0.85)),),
+        extra='[source]\nnoise = "noisy"\n\n[agent]\nbelief_period_s = 1.0\n',
+    )

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from foxglove_decode import decode
-from helpers import Processes, read_json, write_mission
+from helpers import Processes, read_json, write_demo_mission
 from mcap.reader import make_reader
 
 from sim.recording.layout import layout_topics
@@ -61,17 +61,7 @@ def _read(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, Any]]],
 
 
 def test_two_recorded_missions_have_the_same_foxglove_ready_topics(tmp_path: Path) -> None:
-    # The demo mission (examples/demo.toml: 4 robots, bs-r, case C1, the noisy signal,
-    # lockstep), with a belief every second for the belief grids.
-    config = write_mission(
-        tmp_path / "mission.toml",
-        robots=4,
-        time_limit_s=300.0,
-        algorithm="bs-r",
-        seed=7,
-        cases=(("C1", (0.0, 0.0), SOURCE),),
-        extra='[source]\nnoise = "noisy"\n\n[agent]\nbelief_period_s = 1.0\n',
-    )
+    config = write_demo_mission(tmp_path / "mission.toml")
     first = _record(tmp_path, config, "first")
     second = _record(tmp_path, config, "second")
     assert first["namespace"] != second["namespace"]

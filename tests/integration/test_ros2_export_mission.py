@@ -10,13 +10,12 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from helpers import Processes, read_json, run_script, script, write_mission
+from helpers import Processes, read_json, run_script, script, write_demo_mission
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 from sim.recording.reader import read_recording
 
-SOURCE = (0.85, 0.85)
 TYPES = {
     "pose": "geometry_msgs/msg/PoseStamped",
     "belief": "nav_msgs/msg/OccupancyGrid",
@@ -25,17 +24,7 @@ TYPES = {
 
 
 def _record(tmp_path: Path) -> Path:
-    # The demo mission (examples/demo.toml: 4 robots, bs-r, case C1, the noisy signal,
-    # lockstep), with a belief every second.
-    config = write_mission(
-        tmp_path / "mission.toml",
-        robots=4,
-        time_limit_s=300.0,
-        algorithm="bs-r",
-        seed=7,
-        cases=(("C1", (0.0, 0.0), SOURCE),),
-        extra='[source]\nnoise = "noisy"\n\n[agent]\nbelief_period_s = 1.0\n',
-    )
+    config = write_demo_mission(tmp_path / "mission.toml")
     out = tmp_path / "out"
     command = [sys.executable, "-m", "sim.harness.cli", "run", str(config), "--out", str(out)]
     with Processes(tmp_path / "logs") as procs:
