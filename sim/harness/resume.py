@@ -83,16 +83,20 @@ class Fingerprints:
 
     def __init__(self) -> None:
         self._missions: dict[Path, MissionFile] = {}
+        self._digests: dict[tuple[object, ...], str] = {}
 
     def of(self, spec: RunSpec) -> dict[str, str]:
-        mission = self._missions.get(spec.config)
-        if mission is None:
-            mission = self._missions[spec.config] = load_mission(spec.config)
-        return {
-            "mission": _mission_digest(mission, spec),
-            "code": code_digest(),
-            "version": __version__,
-        }
+        # Every run of one case, algorithm and clock shares its digest: a study of
+        # thousands of runs works each out once, not once per row.
+        key = (spec.config, spec.case, spec.case_in_file, spec.algorithm, bool(spec.clock),
+               spec.backend == FAKE_EPUCK)  # fmt: skip
+        digest = self._digests.get(key)
+        if digest is None:
+            mission = self._missions.get(spec.config)
+            if mission is None:
+                mission = self._missions[spec.config] = load_mission(spec.config)
+            digest = self._digests[key] = _mission_digest(mission, spec)
+        return {"mission": digest, "code": code_digest(), "version": __version__}
 
 
 def changes(row: RunResult, spec: RunSpec, fingerprint: dict[str, str]) -> list[str]:
