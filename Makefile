@@ -1,7 +1,8 @@
 # Two commands on a fresh machine with Python 3.11 and make:
 #   make demo   # set up .venv, then a headless 4-robot mission over Zenoh
 #   make test   # set up .venv, then the fast tiers (unit, in-process) and a process smoke set
-# `make test-processes` runs the rest of the process and daemon tiers; .ci/run runs both.
+# `make test-processes` runs the rest of the process and daemon tiers and the multi-host tier
+# (network namespaces; root, else skipped); .ci/run runs both.
 # `make test-pythons` runs the unit tier on every supported Python found (3.11 to 3.13).
 
 PYTHON ?= python3.11
@@ -12,7 +13,7 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test test-processes bench lint typecheck unit test-pythons clean
 
 FAST_TIERS := (unit or inprocess or smoke) and not bench and not hardware
-PROCESS_TIERS := (processes or daemon) and not smoke and not bench and not hardware
+PROCESS_TIERS := (processes or daemon or multihost) and not smoke and not bench and not hardware
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 1; }

@@ -19,7 +19,13 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "bounded"))
 
 
 # The tier of a test is its folder (see the markers in pyproject.toml and the Makefile).
-TIERS = {"unit": "unit", "inprocess": "inprocess", "integration": "processes", "daemon": "daemon"}
+TIERS = {
+    "unit": "unit",
+    "inprocess": "inprocess",
+    "integration": "processes",
+    "daemon": "daemon",
+    "multihost": "multihost",
+}
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
