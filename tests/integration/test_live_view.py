@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import signal
 import socket
 import struct
@@ -60,18 +61,38 @@ class FoxgloveClient:
             self._control(json.loads(frame))
         elif frame[0] == MESSAGE_DATA:
             subscription, log_time = struct.unpack_from("<IQ", frame, 1)
-            self._message(self.subscribed[subscription], log_time, frame[13:])
+            topic = self.subscribed.get(subscription)  # none: a refused, replaced one
+            if topic is not None:
+                self._message(topic, log_time, frame[13:])
 
     def _control(self, message: dict[str, Any]) -> None:
+        if message["op"] == "status":
+            self._subscribe_again(message.get("message", ""))
         if message["op"] != "advertise":
             return
         for channel in message["channels"]:
             self.channels[channel["id"]] = channel
             if channel["topic"] in WATCHED and channel["topic"] not in self.subscribed.values():
-                subscription = len(self.subscribed) + 1
-                self.subscribed[subscription] = channel["topic"]
-                request = {"id": subscription, "channelId": channel["id"]}
-                self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [request]}))
+                self._subscribe(channel)
+
+    def _subscribe(self, channel: dict[str, Any]) -> None:
+        subscription = max(self.subscribed, default=0) + 1
+        self.subscribed[subscription] = channel["topic"]
+        request = {"id": subscription, "channelId": channel["id"]}
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [request]}))
+
+    def _subscribe_again(self, status: str) -> None:
+        """foxglove-sdk 0.30 can refuse a subscription that follows its advertisement at
+        once (status "Unknown channel ID: N": the server registers the channel for this
+        client a moment later; seen once under load): ask again, as a careful client would."""
+        found = re.search(r"Unknown channel ID: (\d+)", status)
+        channel = self.channels.get(int(found.group(1))) if found else None
+        if channel is None:
+            return
+        for subscription, topic in list(self.subscribed.items()):
+            if topic == channel["topic"]:
+                del self.subscribed[subscription]
+        self._subscribe(channel)
 
     def _message(self, topic: str, log_time: int, data: bytes) -> None:
         channel = next(c for c in self.channels.values() if c["topic"] == topic)
