@@ -175,6 +175,9 @@ class AgentSettings(_Section, frozen=True):
     decision_horizon_s: Positive = 4.0
     safe_distance_m: Positive = 0.18
     pose_timeout_s: Positive = 0.25
+    # The judge (simulator or supervisor) gone this long ends the mission for this agent;
+    # its robot stops at once whatever this is. Longer rides out a network partition.
+    supervisor_grace_s: Positive = 1.0
     plan_rate_hz: Positive = 5.0
     obs_flush_s: Positive = 0.5
     planning_time_charge: NonNegative = 0.0

@@ -31,7 +31,8 @@ def setup_logging(level: str, name: str) -> None:
 
 
 def stop_on_signals(stop: threading.Event, logger: logging.Logger, doing: str) -> None:
-    """SIGINT and SIGTERM set ``stop`` (the program then stops its robots and leaves)."""
+    """SIGINT, SIGTERM and SIGHUP set ``stop`` (the program then stops its robots and
+    leaves): SIGHUP is what a process started over ``ssh -tt`` gets when its session is lost."""
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
         logger.info("%s: %s", signal.Signals(signum).name, doing)
@@ -39,6 +40,7 @@ def stop_on_signals(stop: threading.Event, logger: logging.Logger, doing: str) -
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGHUP, on_signal)
 
 
 def console_main(prog: str) -> Callable[[Callable[P, int]], Callable[P, int]]:

@@ -68,10 +68,8 @@ MAX_TIME_JUMP_S = 100.0
 RECOVERY_TIMEOUT_S = 1.0
 FETCH_AFTER_S = 0.02
 FETCH_AGAIN_S = 0.25
-# The supervisor's token gone this long (not a link being replaced, which comes back
-# at once): the mission is over for this agent. Wall clock: no mission state this long
-# stops the robot.
-SUPERVISOR_GRACE_S = 1.0
+# Wall clock: no mission state this long stops the robot. (The supervisor's token gone
+# for ``agent.supervisor_grace_s`` ends the mission for this agent.)
 MISSION_SILENCE_S = 2.0
 
 
@@ -191,7 +189,8 @@ class AgentNode:
     def _check_supervisor(self) -> None:
         """Abort when the supervisor stayed away (a killed or hung simulator)."""
         left = self._supervisor_left_at
-        if left is None or time.monotonic() - left < SUPERVISOR_GRACE_S or self.core.finished:
+        grace = self.core.settings.supervisor_grace_s
+        if left is None or time.monotonic() - left < grace or self.core.finished:
             return
         with self._lock:
             self.core.abort("the supervisor left")

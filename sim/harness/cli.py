@@ -16,6 +16,7 @@ from sim.harness import campaign, faultstudy
 from sim.harness.campaign import add_backend_argument
 from sim.harness.export import add_export_parser
 from sim.harness.faults import parse_run_faults
+from sim.harness.hosts import load_hosts
 from sim.harness.outdir import claim, write_text
 from sim.harness.replay import add_parsers as add_replay_parser
 from sim.harness.report import format_markdown, format_table, summarise
@@ -79,6 +80,15 @@ def add_run_parser(commands: Any) -> None:
     )
     run.add_argument("--namespace", help="Zenoh namespace (default: a fresh one per run)")
     run.add_argument(
+        "--hosts",
+        type=Path,
+        metavar="HOSTS.toml",
+        help=(
+            "place the world, the recorder and the agents on several hosts "
+            "(local, netns NAME or ssh USER@HOST; see docs/scaling.md)"
+        ),
+    )
+    run.add_argument(
         "--no-record",
         action="store_true",
         help="do not record the runs (default: swarm-record writes DIR/runs/RUN/recording.mcap)",
@@ -137,10 +147,13 @@ def run_command(args: argparse.Namespace) -> int:
             backend=args.backend,
             record=not args.no_record,
             faults=(*mission.mission.faults, *args.fault),
+            hosts=str(args.hosts.resolve()) if args.hosts else None,
         )
         for case in cases
         for index in range(runs)
     ]
+    if args.hosts:
+        load_hosts(args.hosts)  # a bad hosts file is one line before any run
     for spec in specs:
         check_backend(spec)
         check_room(spec, mission, field="--robots" if args.robots else None)

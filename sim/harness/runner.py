@@ -30,8 +30,16 @@ from sim.harness.faults import (
     parse_run_faults,
     sim_fault_args,
 )
+from sim.harness.hosts import LOOPBACK, SSH_LOST, Host, Placement, load_hosts
 from sim.harness.ports import free_tcp_port, unique_namespace
-from sim.harness.processes import Child, console_script, send_signal, spawn, stop_all
+from sim.harness.processes import (
+    Child,
+    child_environment,
+    console_script,
+    send_signal,
+    spawn,
+    stop_all,
+)
 from sim.harness.results import RunResult
 from sim.placement import placement_problem
 from swarm_agent.config import (
@@ -92,6 +100,7 @@ class RunSpec:
     record: bool = True
     faults: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()  # extra endpoints every process connects to, e.g. a router
+    hosts: str | None = None  # a hosts file placing the processes (sim/harness/hosts.py)
 
     def __post_init__(self) -> None:
         # Specs written before the in-process engine name the process backend "sim".
@@ -145,10 +154,25 @@ def lease_ms(spec: RunSpec) -> int:
     return 2000 + 250 * max(0, spec.robots - 8)
 
 
-def zenoh_args(spec: RunSpec, namespace: str) -> list[str]:
-    """The Zenoh options every process of a run gets, whatever its role."""
+def zenoh_args(spec: RunSpec, namespace: str, placement: Placement = LOOPBACK) -> list[str]:
+    """The Zenoh options every process of a run gets, whatever its role and host."""
     connect = [arg for endpoint in spec.connect for arg in ("--connect", endpoint)]
-    return ["--namespace", namespace, "--no-multicast", "--lease-ms", str(lease_ms(spec)), *connect]
+    scouting = [] if placement.discovery == "multicast" else ["--no-multicast"]
+    return ["--namespace", namespace, *scouting, "--lease-ms", str(lease_ms(spec)), *connect]
+
+
+def endpoints(
+    placement: Placement, host: Host, process: str, *, port: int = 0, connect: Sequence[str] = ()
+) -> list[str]:
+    """Where one process on ``host`` listens and what it connects to, by the placement's
+    discovery: the world's endpoint (``connect``), none (``multicast``: found by scouting)
+    or only its host's Zenoh file (``router``: a client of the lab's router)."""
+    if placement.discovery == "router":
+        return ["--zenoh-config", str(host.config_for(process))]
+    listen = ["--listen", host.listen(port)]
+    if placement.discovery == "multicast":
+        return listen
+    return [*listen, *(arg for endpoint in connect for arg in ("--connect", endpoint))]
 
 
 def _wall_limit(spec: RunSpec) -> float:
@@ -156,8 +180,35 @@ def _wall_limit(spec: RunSpec) -> float:
     return spec.time_limit_s * 1.5 + 60.0
 
 
+@dataclass(frozen=True)
+class World:
+    """Where a run's world listens, and the endpoints of the processes of its stack."""
+
+    placement: Placement
+    port: int
+    judge_name: str = "sim"  # the judge's process name ("supervisor" on the fake lab)
+
+    @property
+    def endpoint(self) -> str:
+        return self.placement.world.listen(self.port)
+
+    @property
+    def judge(self) -> list[str]:
+        """The judge (simulator or supervisor) listens on the world's endpoint."""
+        world = self.placement.world
+        return endpoints(self.placement, world, self.judge_name, port=self.port)
+
+    def stack(self, process: str) -> list[str]:
+        """The rest of the world's stack (fake robots, e-puck bridge) on the world's host."""
+        return endpoints(self.placement, self.placement.world, process, connect=[self.endpoint])
+
+    def agent(self, robot: int, recorder: Sequence[str]) -> list[str]:
+        host = self.placement.agent(robot)
+        return endpoints(self.placement, host, f"agent-{robot}", connect=[self.endpoint, *recorder])
+
+
 def _sim_commands(
-    spec: RunSpec, run_dir: Path, endpoint: str, zenoh_common: list[str], faults: list[Fault]
+    spec: RunSpec, run_dir: Path, world: World, zenoh_common: list[str], faults: list[Fault]
 ) -> list[tuple[str, list[str]]]:
     """The headless world: ``swarm-sim`` judges the mission and plays every bridge."""
     sim_cmd = [
@@ -165,7 +216,7 @@ def _sim_commands(
         *sim_fault_args(faults),
         "--mission", str(run_dir / RESOLVED_FILE),
         "--summary", str(run_dir / SUMMARY_FILES[spec.backend]),
-        "--listen", endpoint,
+        *world.judge,
         *zenoh_common,
     ]  # fmt: skip
     if spec.record:
@@ -174,7 +225,7 @@ def _sim_commands(
 
 
 def _fake_lab_commands(
-    spec: RunSpec, run_dir: Path, endpoint: str, zenoh_common: list[str], faults: list[Fault]
+    spec: RunSpec, run_dir: Path, world: World, zenoh_common: list[str], faults: list[Fault]
 ) -> list[tuple[str, list[str]]]:
     """The lab's own stack on fake robots: every byte to a robot is the e-puck2 protocol.
 
@@ -189,7 +240,7 @@ def _fake_lab_commands(
         *case,
         "--robots", ",".join(str(r) for r in ports),
         "--summary", str(run_dir / SUMMARY_FILES[spec.backend]),
-        "--listen", endpoint,
+        *world.judge,
         *zenoh_common,
     ]  # fmt: skip
     fake = [
@@ -202,16 +253,14 @@ def _fake_lab_commands(
         *(arg for robot, port in ports.items() for arg in ("--robot", f"{robot}={port}")),
         "--publish-poses",
         "--trace", str(run_dir / "fake-trace.csv"),
-        "--connect", endpoint,
-        "--listen", LOOPBACK_LISTEN,
+        *world.stack("fake-epuck"),
         *zenoh_common,
     ]  # fmt: skip
     bridge = [
         *console_script("swarm-epuck-bridge"),
         "--config", str(spec.config),
         *(arg for robot, port in ports.items() for arg in ("--robot", f"{robot}=127.0.0.1:{port}")),
-        "--connect", endpoint,
-        "--listen", LOOPBACK_LISTEN,
+        *world.stack("epuck-bridge"),
         *zenoh_common,
     ]  # fmt: skip
     return [
@@ -235,6 +284,10 @@ def check_backend(spec: RunSpec) -> None:
         raise ConfigError(
             "--backend", f"unknown backend {spec.backend!r}; one of {', '.join(BACKENDS)}"
         )
+    if spec.hosts and spec.backend == INPROCESS:
+        raise ConfigError("--hosts", "the inprocess backend runs on this host; use processes")
+    if spec.hosts and spec.faults:
+        raise ConfigError("--hosts", f"{spec.run_id}: faults are injected on one host only")
     if spec.backend != INPROCESS:
         return
     if spec.faults:
@@ -338,15 +391,21 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     run_id = spec.run_id
     run_dir = out_dir / "runs" / run_id
     namespace = spec.namespace or unique_namespace("m", spec.case, str(spec.run))
-    port = free_tcp_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    zenoh_common = zenoh_args(spec, namespace)
+    placement = load_hosts(spec.hosts) if spec.hosts else LOOPBACK
     lab = spec.backend == FAKE_EPUCK
+    world_net = World(placement, free_tcp_port(), "supervisor" if lab else "sim")
+    endpoint = world_net.endpoint
+    zenoh_common = zenoh_args(spec, namespace, placement)
+    env = child_environment()
+
+    def start(name: str, host: Host, command: list[str], log_name: str) -> Child:
+        return spawn(name, host.command(command, env), run_dir / log_name)
+
     clear_run_files(run_dir)
     if not lab:
         write_resolved(run_dir / RESOLVED_FILE, resolve_run(spec))
     commands = _fake_lab_commands if lab else _sim_commands
-    world = commands(spec, run_dir, endpoint, zenoh_common, faults)
+    world = commands(spec, run_dir, world_net, zenoh_common, faults)
     children: list[Child] = []
     agents: list[Child] = []
     agent_commands: dict[int, list[str]] = {}
@@ -355,12 +414,13 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     interrupted: str | None = None
     try:
         for name, command in world:
-            children.append(spawn(name, command, run_dir / f"{name.removeprefix('swarm-')}.log"))
+            log_name = f"{name.removeprefix('swarm-')}.log"
+            children.append(start(name, placement.world, command, log_name))
         recorder_connect: list[str] = []
         recorder: Child | None = None
         if spec.record:
             recorder, recorder_connect = _start_recorder(
-                run_dir, endpoint, zenoh_common, stop, spec.robots
+                run_dir, world_net, zenoh_common, stop, spec.robots, start=start
             )
             children.append(recorder)
         for robot in range(spec.robots):
@@ -377,15 +437,14 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
                 "--clock", "wall" if lab else "sim",
                 "--exit-on-end",
                 "--stats", str(run_dir / f"agent-{robot}.json"),
-                "--connect", endpoint,
-                *recorder_connect,
-                "--listen", LOOPBACK_LISTEN,
+                *world_net.agent(robot, recorder_connect),
                 *zenoh_common,
                 *agent_fault_args(faults),
                 *spec.extra_agent_args,
             ]  # fmt: skip
             agent_commands[robot] = agent_cmd
-            agent = spawn(f"swarm-agent {robot}", agent_cmd, run_dir / f"agent-{robot}.log")
+            host = placement.agent(robot)
+            agent = start(f"swarm-agent {robot}", host, agent_cmd, f"agent-{robot}.log")
             children.append(agent)
             agents.append(agent)
         if faults:
@@ -453,6 +512,9 @@ def judge_failure(judge: Child) -> str:
     """Why the judge gave no summary, in its own words: our console scripts end with one
     ``NAME: error: ...`` line; a signal or a traceback is a crash."""
     code = judge.returncode
+    command = judge.process.args
+    if code == SSH_LOST and isinstance(command, list) and command[:1] == ["ssh"]:
+        return f"{judge.name} lost its ssh session (host or link gone)"
     if code is not None and code < 0:
         return f"{judge.name} crashed ({signal.Signals(-code).name})"
     said = [line for line in judge.tail(20).splitlines() if ": error: " in line]
@@ -575,7 +637,13 @@ def _fault_action(
 
 
 def _start_recorder(
-    run_dir: Path, endpoint: str, zenoh_common: list[str], stop: threading.Event, robots: int
+    run_dir: Path,
+    world: World,
+    zenoh_common: list[str],
+    stop: threading.Event,
+    robots: int,
+    *,
+    start: Callable[[str, Host, list[str], str], Child],
 ) -> tuple[Child, list[str]]:
     """``swarm-record`` on the run's namespace, subscribed before any agent starts.
 
@@ -586,19 +654,23 @@ def _start_recorder(
     Returns the child and the ``--connect`` arguments that link an agent to it directly
     (peers do not route for each other, and a link found by gossip can come up only after
     the mission started: then the agent's first commands are missing); none if it is not
-    ready, so that no agent waits for a recorder that is not there.
+    ready, so that no agent waits for a recorder that is not there. Found by multicast
+    scouting or through a router, the agents need no such link.
     """
-    listen = f"tcp/127.0.0.1:{free_tcp_port()}"
+    placement = world.placement
+    port = free_tcp_port()
+    listen = placement.recorder.listen(port)
+    network = endpoints(placement, placement.recorder, "recorder", port=port,
+                        connect=[world.endpoint])  # fmt: skip
     command = [
         *console_script("swarm-record"),
         "--out", str(run_dir / RECORDING_FILE),
         "--exit-on-end",
         "--hold-start", str(robots),
-        "--connect", endpoint,
-        "--listen", listen,
+        *network,
         *zenoh_common,
     ]  # fmt: skip
-    recorder = spawn("swarm-record", command, run_dir / "record.log")
+    recorder = start("swarm-record", placement.recorder, command, "record.log")
     deadline = time.monotonic() + RECORDER_READY_S
     while "recording swarm/" not in recorder.tail(20):
         if recorder.returncode is not None or time.monotonic() > deadline:
@@ -606,7 +678,9 @@ def _start_recorder(
             return recorder, []
         if stop.wait(0.05):
             return recorder, []
-    return recorder, ["--connect", listen]
+    if placement.discovery != "connect":
+        return recorder, []
+    return recorder, [listen]
 
 
 def _wait_exit(child: Child, timeout: float, stop: threading.Event) -> None:
