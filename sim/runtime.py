@@ -92,6 +92,7 @@ class SimNode:
         self.phase: MissionPhase = "waiting"
         self.reason = ""
         self.tick_timeouts = 0
+        self._lost: set[int] = set()  # agents the running world went on without
         self.started_wall: float | None = None
         self.finished_wall: float | None = None
         self._cv = threading.Condition()
@@ -146,6 +147,8 @@ class SimNode:
         if robot is not None and self.scheduler.knows(robot):
             with self._cv:
                 self.scheduler.leave(robot)
+                if self._stepping and self.world.phase == "running":
+                    self._lost.add(robot)
                 if self._stepping:
                     self._try_advance()
                 self._cv.notify_all()
@@ -243,6 +246,7 @@ class SimNode:
                 if stalled >= settings.tick_timeout_s:
                     late = self.scheduler.late()
                     self.scheduler.mark_lagging(late)
+                    self._lost.update(late)
                     self.tick_timeouts += 1
                     log.warning(
                         "tick %d: agents %s did not answer in time; not waiting for them",
@@ -403,6 +407,7 @@ class SimNode:
             ticks=self.scheduler.tick,
             wall_s=wall,
             tick_timeouts=self.tick_timeouts,
+            lost_agents=sorted(self._lost),
             cpu_s=cpu_seconds(),
             dropped=self.drops.counts,
             running_monotonic=self.started_wall,

@@ -25,6 +25,7 @@ def sim_summary(
     wall_s: float,
     tick_timeouts: int,
     cpu_s: float,
+    lost_agents: list[int] | None = None,
     dropped: Mapping[str, int],
     running_monotonic: float | None = None,
 ) -> MissionSummary:
@@ -43,6 +44,7 @@ def sim_summary(
         ticks=ticks,
         sim_wall_time_s=wall_s,
         tick_timeouts=tick_timeouts,
+        lost_agents=sorted(lost_agents or []),
         running_monotonic=running_monotonic,
         cpu_s=cpu_s,
         dropped_messages=dict(dropped),

@@ -92,6 +92,7 @@ class AgentStats(msgspec.Struct, kw_only=True):
     restored_samples: int = 0
     stale_peers_forgotten: int = 0
     supervisor_stops: int = 0
+    supervisor_lost: int = 0  # times the judge's token left (a dead judge, or a partition)
     # (robot, clock time, why) whenever a peer's plan stopped counting: it left, or hung.
     peers_forgotten: list[tuple[int, float, str]] = []
 

@@ -182,6 +182,7 @@ class AgentNode:
         # Safety first: nobody judges the mission now, so the robot stops at once.
         with self._lock:
             self.core.on_supervisor(False)
+            self.core.stats.supervisor_lost += 1
         self._supervisor_left_at = time.monotonic()
         self._send_stop()
         log.warning("the supervisor left: the robot stops")

@@ -37,6 +37,8 @@ class MissionSummary(msgspec.Struct, kw_only=True, frozen=True):
     ticks: int = 0
     sim_wall_time_s: float = 0.0
     tick_timeouts: int = 0
+    # Agents the world went on without while it ran (left, or did not answer in time).
+    lost_agents: list[int] = []
     cpu_s: float = 0.0
     # time.monotonic() when the mission started running (one clock for every process of
     # a host): the harness takes its start-up time from it.

@@ -29,6 +29,14 @@ SMALL_RUNTIME = (
     "net: (handover: app), app: (worker_threads: 1))"
 )
 os.environ.setdefault("ZENOH_RUNTIME", SMALL_RUNTIME)
+# Zenoh's own thread pools, for processes whose peers are on other hosts. Closing a TCP
+# link to a host that went away blocks the thread that closes it for up to 10 s (Zenoh
+# lingers on unsent data; a constant of its build). With the one thread above, that froze
+# the whole process: its other peers' leases ran out and they saw it leave (measured in
+# tests/multihost/test_partitions.py: agents on hosts that kept their link lost the
+# simulator for 3 s). Lockstep throughput on one host: 16-17 simulated s a wall s with
+# the small runtime, 12 with this one.
+NETWORK_RUNTIME = "()"
 
 import zenoh  # noqa: E402 - reads ZENOH_RUNTIME when first used
 

@@ -83,7 +83,9 @@ class Child:
         return "\n".join(text[-lines:])
 
 
-def spawn(name: str, command: Sequence[str], log_path: Path) -> Child:
+def spawn(
+    name: str, command: Sequence[str], log_path: Path, *, env: dict[str, str] | None = None
+) -> Child:
     log_path.parent.mkdir(parents=True, exist_ok=True)
     log_file = log_path.open("wb")
     process = subprocess.Popen(
@@ -91,7 +93,7 @@ def spawn(name: str, command: Sequence[str], log_path: Path) -> Child:
         stdin=subprocess.DEVNULL,
         stdout=log_file,
         stderr=subprocess.STDOUT,
-        env=child_environment(),
+        env=env if env is not None else child_environment(),
         start_new_session=True,
         preexec_fn=_die_with_parent,  # noqa: PLW1509 - one bare libc call, see above
     )

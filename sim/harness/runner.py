@@ -61,7 +61,7 @@ from swarm_agent.summary import (
     read_totals,
     write_summary,
 )
-from swarm_agent.transport import zenoh_config
+from swarm_agent.transport import NETWORK_RUNTIME, zenoh_config
 
 log = logging.getLogger("swarm_mission")
 
@@ -397,13 +397,18 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     endpoint = world_net.endpoint
     zenoh_common = zenoh_args(spec, namespace, placement)
     env = child_environment()
+    if not placement.on_loopback:
+        env["ZENOH_RUNTIME"] = NETWORK_RUNTIME  # a host may go away (transport.py)
 
     def start(name: str, host: Host, command: list[str], log_name: str) -> Child:
-        return spawn(name, host.command(command, env), run_dir / log_name)
+        return spawn(name, host.command(command, env), run_dir / log_name, env=env)
 
     clear_run_files(run_dir)
+    lockstep = False
     if not lab:
-        write_resolved(run_dir / RESOLVED_FILE, resolve_run(spec))
+        resolved = resolve_run(spec)
+        write_resolved(run_dir / RESOLVED_FILE, resolved)
+        lockstep = resolved.mission.sim.clock == "lockstep"
     commands = _fake_lab_commands if lab else _sim_commands
     world = commands(spec, run_dir, world_net, zenoh_common, faults)
     children: list[Child] = []
@@ -484,6 +489,9 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
         reason = reason or "no summary"
         if judge is not None and not interrupted:
             log.error("%s gave no summary; last lines of its log:\n%s", judge.name, judge.tail())
+    broken = broken_lockstep(summary, faults) if summary is not None and lockstep else None
+    if broken is not None and phase != "aborted":
+        phase, reason = "aborted", broken
     if interrupted:
         phase, reason = "aborted", interrupted
     hit = [f for f, _ in applied_process_faults(applied) if f.target == SIM_TARGET]
@@ -506,6 +514,18 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     # From spawning the first process to the mission running (monotonic: one clock per host).
     result.startup_s = running - started if running is not None else None
     return RunOutcome(spec, result, summary)
+
+
+def broken_lockstep(summary: MissionSummary, faults: Sequence[Fault]) -> str | None:
+    """A lockstep run whose world went on without some agent that no fault of this run
+    took away (a host cut off, a machine too loaded to answer in ``sim.tick_timeout_s``)
+    is not the run its seed makes: the reason it is aborted, naming them; None if fine."""
+    faulted = {f.target for f in faults if isinstance(f, ProcessFault)}
+    lost = [robot for robot in summary.lost_agents if robot not in faulted]
+    if not lost:
+        return None
+    outcome = f"{summary.phase} at {summary.mission_time_s:.1f} s"
+    return f"lockstep broken: the world went on without agents {lost} ({outcome})"
 
 
 def judge_failure(judge: Child) -> str:
