@@ -176,8 +176,9 @@ def endpoints(
 
 
 def _wall_limit(spec: RunSpec) -> float:
-    # Real time may be as slow as 1x; lockstep is much faster. Leave room for set-up.
-    return spec.time_limit_s * 1.5 + 60.0
+    # Real time may be as slow as 1x; lockstep is much faster. Leave room for set-up,
+    # which grows with the team: each agent takes about a CPU second to start.
+    return spec.time_limit_s * 1.5 + 60.0 + 2.0 * spec.robots
 
 
 @dataclass(frozen=True)

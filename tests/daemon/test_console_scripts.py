@@ -129,8 +129,11 @@ def test_sigint_to_a_waiting_sim_exits_0(tmp_path: Path, namespace: str, port: i
     assert result["mission_time_s"] == 0.0
 
 
+# SIGHUP is what a process started with ``ssh -tt`` (a --hosts launcher) gets when its
+# session is lost: it must stop its robot and leave as cleanly as on Ctrl-C.
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGHUP], ids=["SIGINT", "SIGHUP"])
 def test_sigint_to_a_waiting_agent_exits_0_and_writes_stats(
-    tmp_path: Path, namespace: str, port: int
+    tmp_path: Path, namespace: str, port: int, signum: signal.Signals
 ) -> None:
     config = write_mission(tmp_path / "mission.toml")
     stats = tmp_path / "agent-0.json"
@@ -141,8 +144,9 @@ def test_sigint_to_a_waiting_agent_exits_0_and_writes_stats(
         )
         assert wait_for_text(agent.log_path, "robot 0 up", 30.0), agent.describe()
         assert agent.returncode is None
-        agent.signal(signal.SIGINT)
+        agent.signal(signum)
         assert agent.wait(timeout=5.0) == 0, agent.describe()
+        assert signum.name in agent.log(), agent.describe()
     report = read_json(stats)
     assert report["robot"] == 0
     assert report["phase"] == "waiting"

@@ -8,9 +8,12 @@ from pathlib import Path
 
 import pytest
 
+from sim.harness.faults import parse_run_faults
 from sim.harness.hosts import LOOPBACK, load_hosts
-from sim.harness.runner import World, endpoints
+from sim.harness.processes import spawn
+from sim.harness.runner import World, broken_lockstep, endpoints, judge_failure
 from swarm_agent.errors import ConfigError
+from swarm_agent.summary import MissionSummary
 
 FOUR_HOSTS = """
 [hosts.base]
@@ -121,3 +124,35 @@ def test_a_bad_hosts_file_is_one_line_naming_the_field(
 def test_a_missing_hosts_file_names_the_option(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="--hosts"):
         load_hosts(tmp_path / "nope.toml")
+
+
+def test_a_judge_whose_ssh_session_was_lost_is_named_so(tmp_path: Path) -> None:
+    # ``ssh`` exits 255 when it loses its session or host: the run says that, not "crashed".
+    command = ["ssh", "-o", "BatchMode=yes", "lab", "--", "sh", "-c", "exit 255"]
+    ssh_like = [sys.executable, "-c", "import sys; sys.exit(255)"]
+    child = spawn("swarm-sim", ssh_like, tmp_path / "sim.log")
+    child.process.wait()
+    child.process.args = command  # what the launcher would have started
+    assert judge_failure(child) == "swarm-sim lost its ssh session (host or link gone)"
+    child.process.args = ssh_like  # exit 255 of anything else is a crash
+    assert judge_failure(child) == "swarm-sim crashed (exit 255)"
+    child.close_log()
+
+
+def _summary(lost: list[int]) -> MissionSummary:
+    return MissionSummary(
+        case="C1", phase="found", mission_time_s=12.5, robots=4, source=(0.0, 0.0),
+        noise="clean", starts=[], trajectories=[], lost_agents=lost,
+    )  # fmt: skip
+
+
+def test_a_lockstep_run_without_an_agent_no_fault_took_is_broken() -> None:
+    assert broken_lockstep(_summary([]), []) is None
+    reason = broken_lockstep(_summary([2, 3]), [])
+    assert reason == "lockstep broken: the world went on without agents [2, 3] (found at 12.5 s)"
+    # A fault of the run took robot 2 away: that is what the run is about.
+    faults = parse_run_faults(("kill:2@3",), 4)
+    assert broken_lockstep(_summary([2]), faults) is None
+    assert broken_lockstep(_summary([2, 3]), faults) == (
+        "lockstep broken: the world went on without agents [3] (found at 12.5 s)"
+    )

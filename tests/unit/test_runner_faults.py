@@ -6,8 +6,8 @@ from pathlib import Path
 
 from sim.cli import build_parser
 from sim.harness.faults import parse_run_faults
-from sim.harness.processes import console_script
 from sim.harness.hosts import LOOPBACK
+from sim.harness.processes import console_script
 from sim.harness.runner import RunSpec, World, _sim_commands
 
 
