@@ -10,7 +10,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-processes bench lint typecheck unit test-pythons clean
+.PHONY: demo test test-processes bench bench-scaling lint typecheck unit test-pythons clean
 
 FAST_TIERS := (unit or inprocess or smoke) and not bench and not hardware
 PROCESS_TIERS := (processes or daemon or multihost) and not smoke and not bench and not hardware
@@ -30,8 +30,12 @@ demo: $(STAMP)
 test: $(STAMP) lint typecheck
 	$(BIN)/python -m pytest -q -m "$(FAST_TIERS)"
 
+# The process tiers on two pytest workers (pytest-xdist): every test has its own namespace,
+# ports and network namespaces, and the bounds they assert hold next to another mission.
+WORKERS ?= 2
+
 test-processes: $(STAMP)
-	$(BIN)/python -m pytest -q -m "$(PROCESS_TIERS)"
+	$(BIN)/python -m pytest -q -n $(WORKERS) -m "$(PROCESS_TIERS)"
 
 unit: $(STAMP)
 	$(BIN)/python -m pytest -q tests/unit
@@ -74,6 +78,12 @@ bench: $(STAMP)
 	mkdir -p bench-results
 	$(BIN)/swarm-bench decision --out bench-results/decision.json
 	$(BIN)/python -m pytest -q -m bench -s tests/bench
+
+# One swarm over several hosts (network namespaces; needs root): 4 to 64 robots on 1, 2
+# and 4 hosts, both clocks (docs/scaling.md). About half an hour on 2 cores.
+bench-scaling: $(STAMP)
+	mkdir -p bench-results
+	$(BIN)/python tests/bench/scaling.py --out bench-results
 
 clean:
 	rm -rf $(VENV) .venv-3.* runs bench-results .pytest_cache .mypy_cache .ruff_cache

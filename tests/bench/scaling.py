@@ -673,6 +673,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--arena-m", type=float, help="arena side (default: 2 m, 4 m above 16)")
     parser.add_argument("--wall-limit-s", type=float, help="stop a run after this (wall s)")
+    parser.add_argument(
+        "--agent", action="append", default=[], metavar="KEY=VALUE",
+        help="an [agent] setting of the mission, e.g. plan_rate_hz=1.0 (repeatable)",
+    )  # fmt: skip
     parser.add_argument("--out", type=Path, default=ROOT / "bench-results")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
@@ -690,9 +694,12 @@ def main(argv: list[str] | None = None) -> int:
             mission = runs / f"mission-n{robots}.toml"
             mission.parent.mkdir(parents=True, exist_ok=True)
             wait = 1.5 * args.mission_s + 55.0  # the sim gives up just before the harness
-            mission.write_text(mission_text(robots=robots, mission_s=args.mission_s,
-                                            algorithm=args.algorithm, side=side,
-                                            seed=args.seed, wait_s=wait))  # fmt: skip
+            text = mission_text(robots=robots, mission_s=args.mission_s,
+                                algorithm=args.algorithm, side=side,
+                                seed=args.seed, wait_s=wait)  # fmt: skip
+            if args.agent:
+                text += "\n[agent]\n" + "\n".join(args.agent) + "\n"
+            mission.write_text(text)
             for hosts in args.hosts:
                 for clock in args.clocks:
                     log.info("row: %d robots, %d hosts, %s", robots, hosts, clock)

@@ -107,11 +107,15 @@ def test_a_host_cut_off_mid_mission_stops_its_robots_and_its_agents_rejoin(
         # Its robot stops within the simulator's command watchdog of the cut ...
         stopped = _last_move(tracks[robot], down, up) - down
         assert stopped <= CMD_TIMEOUT_S + MARGIN_S, (robot, stopped)
-        # ... stays stopped until the link is back, then its agent drives it again.
+        # ... and its agent is back in the mission once the link is: its commands reach
+        # the world again (whether the robot then moves is its planner's call: it may
+        # yield to a peer in its way).
+        heard = [t for t in commands[robot] if t > up]
+        assert heard, f"agent {robot}'s commands never came back"
         moved = _first_move(tracks[robot], up)
-        assert moved is not None, f"robot {robot} never moved after the link came back"
-        print(f"robot {robot}: stopped {stopped:.2f} s after the cut, moved {moved - up:.2f} s "
-              "after the link came back")  # fmt: skip
+        print(f"robot {robot}: stopped {stopped:.2f} s after the cut; its commands back "
+              f"{heard[0] - up:.2f} s after the link, driving "
+              f"{'-' if moved is None else f'{moved - up:.2f} s'} after it")  # fmt: skip
     # The others went on: the agents that kept their link never lost the world (with one
     # Zenoh thread a process froze while it closed its dead links, and its peers saw it
     # leave), and their commands paused at most while the dead links closed: Zenoh

@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 import zenoh
 
-from swarm_agent.transport import add_zenoh_arguments, zenoh_config
+from swarm_agent.transport import NETWORK_RUNTIME, add_zenoh_arguments, zenoh_config
 
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy"
@@ -226,6 +226,8 @@ def test_environment_file_sets_namespace_and_zenoh_config() -> None:
     values = dict(line.split("=", 1) for line in lines)
     assert values["SWARM_NAMESPACE"] == "lab"
     assert (DEPLOY / Path(values["ZENOH_CONFIG"]).name) in CONFIGS
+    # Lab hosts may go away: Zenoh's own thread pools, not the one-thread runtime.
+    assert values["ZENOH_RUNTIME"] == NETWORK_RUNTIME
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze")
