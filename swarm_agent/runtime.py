@@ -47,6 +47,7 @@ from swarm_agent.report import agent_report, cpu_seconds, encode_report
 from swarm_agent.transport import (
     LeaveCheck,
     fast_publisher,
+    join_handler_threads,
     liveliness_handler,
     open_session,
     payload_handler,
@@ -677,6 +678,7 @@ class AgentNode:
             self.link_faults.close()
         self._plans.put(None)  # a decision still running is left to the exit
         self._write_stats()
+        join_handler_threads()
         return 0
 
     def _wait(self, simulated: bool) -> None:

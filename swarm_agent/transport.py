@@ -17,6 +17,7 @@ import os
 import re
 import socket
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -145,6 +146,23 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         # open timeout (10 s by default), and so would closing the session meanwhile.
         conf.insert_json5("transport/unicast/open_timeout", str(args.lease_ms))
     return conf
+
+
+# zenoh-python runs a callback given as a plain function (a queryable's, a get's replies)
+# on a Python thread of its own, named "Thread-N (pyo3-closure)".
+HANDLER_THREAD_SUFFIX = "(pyo3-closure)"
+
+
+def join_handler_threads(timeout_s: float = 0.5) -> None:
+    """After the session closed, let zenoh-python's handler threads end before Python's
+    exit: one still waiting in Zenoh's code when the interpreter finalises is ended with
+    ``pthread_exit``, and that unwind through Rust aborts the process ("FATAL: exception
+    not rethrown", exit -6, after the agent had done and written everything; 1 agent of
+    64 in the scaling benchmark)."""
+    deadline = time.monotonic() + timeout_s
+    for thread in threading.enumerate():
+        if thread.name.endswith(HANDLER_THREAD_SUFFIX) and thread is not threading.current_thread():
+            thread.join(max(0.0, deadline - time.monotonic()))
 
 
 def use_small_runtime() -> None:

@@ -119,7 +119,6 @@ class Placement:
     recorder: Host
     agents: tuple[Host, ...]
     discovery: str = "connect"
-    source: str = ""
 
     def agent(self, robot: int) -> Host:
         return self.agents[robot % len(self.agents)]
@@ -181,7 +180,7 @@ def load_hosts(path: str | Path) -> Placement:
     if not names:
         raise ConfigError("place.agents", "names no host", source=source)
     agents = tuple(named(f"place.agents[{i}]", name) for i, name in enumerate(names))
-    placement = Placement(world, recorder, agents, file.discovery, source)
+    placement = Placement(world, recorder, agents, file.discovery)
     if file.discovery == "router":
         for host in placement.hosts:
             if host.zenoh_config is None:

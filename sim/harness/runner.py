@@ -182,7 +182,7 @@ def _wall_limit(spec: RunSpec) -> float:
 
 
 @dataclass(frozen=True)
-class World:
+class RunNetwork:
     """Where a run's world listens, and the endpoints of the processes of its stack."""
 
     placement: Placement
@@ -209,7 +209,7 @@ class World:
 
 
 def _sim_commands(
-    spec: RunSpec, run_dir: Path, world: World, zenoh_common: list[str], faults: list[Fault]
+    spec: RunSpec, run_dir: Path, world: RunNetwork, zenoh_common: list[str], faults: list[Fault]
 ) -> list[tuple[str, list[str]]]:
     """The headless world: ``swarm-sim`` judges the mission and plays every bridge."""
     sim_cmd = [
@@ -226,7 +226,7 @@ def _sim_commands(
 
 
 def _fake_lab_commands(
-    spec: RunSpec, run_dir: Path, world: World, zenoh_common: list[str], faults: list[Fault]
+    spec: RunSpec, run_dir: Path, world: RunNetwork, zenoh_common: list[str], faults: list[Fault]
 ) -> list[tuple[str, list[str]]]:
     """The lab's own stack on fake robots: every byte to a robot is the e-puck2 protocol.
 
@@ -394,7 +394,7 @@ def _run_processes(spec: RunSpec, out_dir: Path, stop: threading.Event) -> RunOu
     namespace = spec.namespace or unique_namespace("m", spec.case, str(spec.run))
     placement = load_hosts(spec.hosts) if spec.hosts else LOOPBACK
     lab = spec.backend == FAKE_EPUCK
-    world_net = World(placement, free_tcp_port(), "supervisor" if lab else "sim")
+    world_net = RunNetwork(placement, free_tcp_port(), "supervisor" if lab else "sim")
     endpoint = world_net.endpoint
     zenoh_common = zenoh_args(spec, namespace, placement)
     env = child_environment()
@@ -659,7 +659,7 @@ def _fault_action(
 
 def _start_recorder(
     run_dir: Path,
-    world: World,
+    world: RunNetwork,
     zenoh_common: list[str],
     stop: threading.Event,
     robots: int,

@@ -24,8 +24,9 @@ Per row it measures:
   clock and the mission state. Bytes are MessagePack payloads as on the wire (each
   recorded JSON message decoded and encoded again), without Zenoh's framing.
 
-A run that fails or exceeds its wall-time limit (the harness's, ``1.5 x mission + 60 s``,
-or ``--wall-limit-s``) is a row with its outcome and reason. Needs root (``ip netns``).
+A run that fails or exceeds its wall-time limit (the harness's, ``1.5 x mission + 60 s
++ 2 s a robot``, or ``--wall-limit-s``) is a row with its outcome and reason. Needs root
+(``ip netns``).
 
 Run it (``--help`` for the options)::
 
@@ -48,6 +49,7 @@ import math
 import os
 import platform
 import shlex
+import signal
 import statistics
 import subprocess
 import sys
@@ -137,16 +139,57 @@ source = [{source}, {source}]
 """
 
 
-def hosts_text(hosts: list[Host]) -> str:
-    """Discovery ``connect``; world and recorder on the first host, agents round-robin."""
-    lines = ['discovery = "connect"']
+ROUTER_PORT = 7447
+ROUTER_SCRIPT = """
+import signal, sys, threading, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"router"')
+conf.insert_json5("listen/endpoints", '["tcp/' + sys.argv[1] + ':7447"]')
+conf.insert_json5("scouting/multicast/enabled", "false")
+session = zenoh.open(conf)
+print("router up", flush=True)
+stop = threading.Event()
+signal.signal(signal.SIGINT, lambda *_: stop.set())
+stop.wait()
+session.close()
+"""
+CLIENT_FILE = """{
+  mode: "client",
+  connect: { endpoints: ["tcp/ADDRESS:PORT"], timeout_ms: 30000 },
+  scouting: { multicast: { enabled: false } },
+}
+"""
+
+
+def hosts_text(hosts: list[Host], discovery: str = "connect") -> str:
+    """World and recorder on the first host, agents round-robin. ``router``: every process
+    a client of one Zenoh router on the first host (``client.json5`` beside the file)."""
+    lines = [f'discovery = "{discovery}"']
     for host in hosts:
         lines += [f"[hosts.{host.name}]", f'launch = "netns {host.netns}"',
                   f'address = "{host.address}"']  # fmt: skip
+        if discovery == "router":
+            lines.append('zenoh_config = "client.json5"')
     agents = ", ".join(f'"{h.name}"' for h in hosts)
     first = hosts[0].name
     lines += ["[place]", f'world = "{first}"', f'recorder = "{first}"', f"agents = [{agents}]"]
     return "\n".join(lines) + "\n"
+
+
+def start_router(host: Host, log_path: Path) -> subprocess.Popen[bytes]:
+    """A plain Zenoh router on ``host`` (what zenohd would be in a lab)."""
+    env = {**os.environ, "ZENOH_RUNTIME": "()"}
+    with log_path.open("wb") as log_file:
+        router = subprocess.Popen(
+            host.command([sys.executable, "-c", ROUTER_SCRIPT, host.address]),
+            stdout=log_file, stderr=subprocess.STDOUT, env=env,
+        )  # fmt: skip
+    deadline = time.monotonic() + 30.0
+    while "router up" not in log_path.read_text(errors="replace"):
+        if router.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"the Zenoh router did not start: {log_path.read_text()}")
+        time.sleep(0.1)
+    return router
 
 
 # -- CPU over the running window ----------------------------------------------------------
@@ -385,6 +428,7 @@ class Row:
     algorithm: str
     arena_m: float
     mission_s: float
+    discovery: str = "connect"
     outcome: str = "error"
     reason: str = ""
     ok: bool = False  # ran the whole window to its time limit
@@ -441,12 +485,14 @@ def measure_row(
     mission_s: float,
     seed: int,
     wall_limit_s: float | None,
+    discovery: str = "connect",
 ) -> Row:
     """Run one mission on a fresh bed of ``hosts`` namespaces and measure it."""
-    row = Row(robots, hosts, clock, algorithm, side, mission_s)
+    row = Row(robots, hosts, clock, algorithm, side, mission_s, discovery=discovery)
     started = time.monotonic()
     row.load_before = os.getloadavg()[0]
-    folder = out / f"n{robots}-h{hosts}-{clock}"
+    suffix = "" if discovery == "connect" else f"-{discovery}"
+    folder = out / f"n{robots}-h{hosts}-{clock}{suffix}"
     folder.mkdir(parents=True, exist_ok=True)
     stop = threading.Event()
     timer = threading.Timer(wall_limit_s, stop.set) if wall_limit_s else None
@@ -461,13 +507,23 @@ def measure_row(
         with NetBed() as bed:
             bed.subnet("lan", SUBNET)
             beds = [bed.host(f"h{i}", {"lan": f"10.88.0.{i}"}) for i in range(1, hosts + 1)]
-            (folder / "hosts.toml").write_text(hosts_text(beds))
+            (folder / "hosts.toml").write_text(hosts_text(beds, discovery))
+            router = None
+            if discovery == "router":
+                client = CLIENT_FILE.replace("ADDRESS", beds[0].address)
+                (folder / "client.json5").write_text(client.replace("PORT", str(ROUTER_PORT)))
+                router = start_router(beds[0], folder / "router.log")
             run_dir = folder / "runs" / spec.run_id
             sampler = CpuSampler(run_dir, robots + 2)
             sampler.start()
             if timer is not None:
                 timer.start()
-            outcome = run_mission(spec, folder, stop)
+            try:
+                outcome = run_mission(spec, folder, stop)
+            finally:
+                if router is not None:
+                    router.send_signal(signal.SIGINT)
+                    router.wait(timeout=20)
     except KeyboardInterrupt:
         stop.set()
         raise
@@ -597,8 +653,10 @@ def _rate(row: Row, key: str, scale: float = 1.0, digits: int = 1) -> str:
     return "-" if not entry else f"{entry['mean'] / scale:.{digits}f}"
 
 
+# How the agents are linked: a full mesh found by gossip, or each a client of one router.
+LINKS = {"connect": "mesh", "router": "router"}
 COLUMNS = (
-    "robots", "hosts", "clock", "algorithm", "arena", "outcome", "discovery s",
+    "robots", "hosts", "clock", "links", "algorithm", "arena", "outcome", "discovery s",
     "ticks / wall s", "mission s / wall s", "tick timeouts",
     "agent CPU s / mission s (mean, max)", "decisions", "decision ms (mean)",
     "sent msg/s per robot", "sent kB/s per robot", "recv msg/s per agent (derived)",
@@ -611,7 +669,8 @@ def _cells(row: Row) -> list[str]:
     cpu = row.agent_cpu_per_mission_s
     outcome = row.outcome if row.ok or not row.reason else f"{row.outcome}: {row.reason}"
     return [
-        str(row.robots), str(row.hosts), row.clock, row.algorithm, f"{row.arena_m:g} m",
+        str(row.robots), str(row.hosts), row.clock, LINKS[row.discovery], row.algorithm,
+        f"{row.arena_m:g} m",
         outcome, _f(row.startup_s), _f(row.ticks_per_wall_s),
         _f(row.mission_s_per_wall_s, 2), _f(row.tick_timeouts, 0),
         f"{_f(cpu['mean'], 3)}, {_f(cpu['max'], 3)}" if cpu else "-",
@@ -677,6 +736,10 @@ def main(argv: list[str] | None = None) -> int:
         "--agent", action="append", default=[], metavar="KEY=VALUE",
         help="an [agent] setting of the mission, e.g. plan_rate_hz=1.0 (repeatable)",
     )  # fmt: skip
+    parser.add_argument(
+        "--discovery", choices=("connect", "router"), default="connect",
+        help="connect: the agents in a full mesh (gossip); router: clients of one router",
+    )  # fmt: skip
     parser.add_argument("--out", type=Path, default=ROOT / "bench-results")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
@@ -693,7 +756,9 @@ def main(argv: list[str] | None = None) -> int:
             side = arena_side(robots, args.arena_m)
             mission = runs / f"mission-n{robots}.toml"
             mission.parent.mkdir(parents=True, exist_ok=True)
-            wait = 1.5 * args.mission_s + 55.0  # the sim gives up just before the harness
+            # The sim gives up waiting just before the harness would (its wall-time limit,
+            # 1.5 x mission + 60 s + 2 s per robot, counts from the first spawn).
+            wait = 55.0 + 2.0 * robots
             text = mission_text(robots=robots, mission_s=args.mission_s,
                                 algorithm=args.algorithm, side=side,
                                 seed=args.seed, wait_s=wait)  # fmt: skip
@@ -707,6 +772,7 @@ def main(argv: list[str] | None = None) -> int:
                         runs, mission, robots=robots, hosts=hosts, clock=clock,
                         algorithm=args.algorithm, side=side, mission_s=args.mission_s,
                         seed=args.seed, wall_limit_s=args.wall_limit_s,
+                        discovery=args.discovery,
                     )  # fmt: skip
                     rows.append(row)
                     log.info(

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from helpers import wait_for_text, write_mission
 from mcap.reader import make_reader
-from netbed import NetBed
+from netbed import Host, NetBed
 from test_placed_missions import hosts_file
 
 from sim.harness.faultstudy import catch_up_s
@@ -62,32 +62,53 @@ def _first_move(track: list[tuple[float, float, float]], start: float) -> float 
     return None
 
 
-def test_a_host_cut_off_mid_mission_stops_its_robots_and_its_agents_rejoin(
-    netbed: NetBed, tmp_path: Path
-) -> None:
-    netbed.subnet("lan", "10.79.1.0/24")
-    world, pc_a, pc_b = (netbed.host(n, {"lan": f"10.79.1.{i}"})
+def _three_hosts(
+    netbed: NetBed,
+    tmp_path: Path,
+    net: str,
+    *,
+    time_limit_s: float,
+    extra: str = "",
+    record: bool = True,
+) -> tuple[RunSpec, Host]:
+    """A mission with the simulator and the recorder on one host, robots 0 and 1 on a
+    second and 2 and 3 on a third, which it returns: the one to cut off."""
+    netbed.subnet("lan", f"{net}.0/24")
+    world, pc_a, pc_b = (netbed.host(n, {"lan": f"{net}.{i}"})
                          for i, n in ((1, "world"), (2, "pca"), (3, "pcb")))  # fmt: skip
-    # robots 0 and 1 on pca, 2 and 3 on pcb; the simulator and the recorder on world.
     hosts = hosts_file(tmp_path / "hosts.toml", [world, pc_a, pc_b],
                        'world = "world"\nagents = ["pca", "pca", "pcb", "pcb"]')  # fmt: skip
-    # Far from the source and a 1 mm success radius: the mission lasts its 25 s, and the
-    # cut-off agents ride out the partition (supervisor_grace_s) instead of ending theirs.
     config = write_mission(
-        tmp_path / "mission.toml", robots=ROBOTS, time_limit_s=25.0, algorithm="bs-p",
-        success_radius_m=0.001, cases=(("far", (-0.6, -0.6), (0.85, 0.85)),),
-        extra="[sim]\nclock = \"realtime\"\n[agent]\nsupervisor_grace_s = 60.0\n",
+        tmp_path / "mission.toml", robots=ROBOTS, time_limit_s=time_limit_s, algorithm="bs-p",
+        success_radius_m=0.001, cases=(("far", (-0.6, -0.6), (0.85, 0.85)),), extra=extra,
     )  # fmt: skip
     spec = RunSpec(config=config, case="far", run=0, seed=3, algorithm="bs-p", robots=ROBOTS,
-                   noise="clean", time_limit_s=25.0, hosts=str(hosts))  # fmt: skip
+                   noise="clean", time_limit_s=time_limit_s, hosts=str(hosts),
+                   record=record)  # fmt: skip
+    return spec, pc_b
+
+
+def _start(spec: RunSpec, tmp_path: Path) -> tuple[list[RunOutcome], threading.Thread]:
+    """The run on a thread of its own, once its mission is running."""
     out: list[RunOutcome] = []
     runner = threading.Thread(
         target=lambda: out.append(run_mission(spec, tmp_path, threading.Event()))
     )
     runner.start()
     sim_log = tmp_path / "runs" / spec.run_id / "sim.log"
+    assert wait_for_text(sim_log, "mission running", 90.0), "the mission never started"
+    return out, runner
+
+
+def test_a_host_cut_off_mid_mission_stops_its_robots_and_its_agents_rejoin(
+    netbed: NetBed, tmp_path: Path
+) -> None:
+    # Far from the source and a 1 mm success radius: the mission lasts its 25 s, and the
+    # cut-off agents ride out the partition (supervisor_grace_s) instead of ending theirs.
+    extra = '[sim]\nclock = "realtime"\n[agent]\nsupervisor_grace_s = 60.0\n'
+    spec, pc_b = _three_hosts(netbed, tmp_path, "10.79.1", time_limit_s=25.0, extra=extra)
+    out, runner = _start(spec, tmp_path)
     try:
-        assert wait_for_text(sim_log, "mission running", 90.0), "the mission never started"
         time.sleep(4.0)
         down = time.time()
         netbed.link_down(pc_b)
@@ -140,25 +161,9 @@ def test_a_host_cut_off_mid_mission_stops_its_robots_and_its_agents_rejoin(
 def test_in_lockstep_a_host_cut_off_ends_the_run_aborted_with_the_reason(
     netbed: NetBed, tmp_path: Path
 ) -> None:
-    netbed.subnet("lan", "10.79.2.0/24")
-    world, pc_a, pc_b = (netbed.host(n, {"lan": f"10.79.2.{i}"})
-                         for i, n in ((1, "world"), (2, "pca"), (3, "pcb")))  # fmt: skip
-    hosts = hosts_file(tmp_path / "hosts.toml", [world, pc_a, pc_b],
-                       'world = "world"\nagents = ["pca", "pca", "pcb", "pcb"]')  # fmt: skip
-    config = write_mission(
-        tmp_path / "mission.toml", robots=ROBOTS, time_limit_s=100.0, algorithm="bs-p",
-        success_radius_m=0.001, cases=(("far", (-0.6, -0.6), (0.85, 0.85)),),
-    )  # fmt: skip
-    spec = RunSpec(config=config, case="far", run=0, seed=3, algorithm="bs-p", robots=ROBOTS,
-                   noise="clean", time_limit_s=100.0, hosts=str(hosts), record=False)  # fmt: skip
-    out: list[RunOutcome] = []
-    runner = threading.Thread(
-        target=lambda: out.append(run_mission(spec, tmp_path, threading.Event()))
-    )
-    runner.start()
+    spec, pc_b = _three_hosts(netbed, tmp_path, "10.79.2", time_limit_s=100.0, record=False)
+    out, runner = _start(spec, tmp_path)
     try:
-        sim_log = tmp_path / "runs" / spec.run_id / "sim.log"
-        assert wait_for_text(sim_log, "mission running", 90.0), "the mission never started"
         time.sleep(1.0)
         netbed.link_down(pc_b)  # for good: the world goes on without robots 2 and 3
         runner.join(timeout=180.0)

@@ -11,7 +11,7 @@ import pytest
 from sim.harness.faults import parse_run_faults
 from sim.harness.hosts import LOOPBACK, load_hosts
 from sim.harness.processes import spawn
-from sim.harness.runner import World, broken_lockstep, endpoints, judge_failure
+from sim.harness.runner import RunNetwork, broken_lockstep, endpoints, judge_failure
 from swarm_agent.errors import ConfigError
 from swarm_agent.summary import MissionSummary
 
@@ -74,7 +74,7 @@ def test_launchers_wrap_the_command(tmp_path: Path) -> None:
 
 def test_endpoints_follow_the_discovery(tmp_path: Path) -> None:
     connect = load_hosts(write(tmp_path, FOUR_HOSTS))
-    world = World(connect, 7447)
+    world = RunNetwork(connect, 7447)
     assert world.endpoint == "tcp/10.9.0.1:7447"
     assert world.judge == ["--listen", "tcp/10.9.0.1:7447"]
     assert world.agent(0, ["tcp/10.9.0.2:9000"]) == [
@@ -83,12 +83,12 @@ def test_endpoints_follow_the_discovery(tmp_path: Path) -> None:
         "--connect", "tcp/10.9.0.2:9000",
     ]  # fmt: skip
     multicast = load_hosts(write(tmp_path, 'discovery = "multicast"\n' + FOUR_HOSTS))
-    assert World(multicast, 7447).agent(1, []) == ["--listen", "tcp/10.9.0.3:0"]
+    assert RunNetwork(multicast, 7447).agent(1, []) == ["--listen", "tcp/10.9.0.3:0"]
     router_text = FOUR_HOSTS.replace(
         'address = "10.9.0.', 'zenoh_config = "tls/{process}.json5"\naddress = "10.9.0.'
     )
     router = load_hosts(write(tmp_path, 'discovery = "router"\n' + router_text))
-    agent = World(router, 7447).agent(3, [])
+    agent = RunNetwork(router, 7447).agent(3, [])
     assert agent == ["--zenoh-config", str(tmp_path / "tls" / "agent-3.json5")]
     assert endpoints(router, router.world, "sim") == [
         "--zenoh-config",
