@@ -26,7 +26,13 @@ from typing import Any
 
 from sim.examples import resolve_mission_path
 from sim.harness import identity
-from sim.harness.executors import check_jobs, dask_address, default_jobs, open_executor
+from sim.harness.executors import (
+    check_jobs,
+    dask_address,
+    default_jobs,
+    open_executor,
+    scheduler_lost,
+)
 from sim.harness.outdir import claim, write_text
 from sim.harness.report import format_csv, format_markdown, format_table, summarise
 from sim.harness.results import RESULTS, RunResult, read_results, write_results
@@ -214,11 +220,16 @@ def _execute_pooled(
             done, _ = concurrent.futures.wait(
                 pending, timeout=0.2, return_when=concurrent.futures.FIRST_COMPLETED
             )
+            # A lost scheduler: what is in flight may never end, and what ended with an
+            # error ended for that reason, not the run's; open_executor says why.
+            lost = scheduler_lost(pool)
             if stop.is_set():
                 for future in pending:
                     future.cancel()  # runs under way finish; the rest run next time
             for future in done:
                 spec = pending.pop(future)
+                if lost and (future.cancelled() or future.exception() is not None):
+                    continue
                 if future.cancelled():
                     if stop.is_set():
                         continue
@@ -232,6 +243,8 @@ def _execute_pooled(
                 elif stop.is_set():
                     continue  # cut short: it runs again next time
                 record(outcome)
+            if lost:
+                return
             pending = {f: s for f, s in pending.items() if not f.cancelled()}
 
 
@@ -472,10 +485,7 @@ def rerun_command(args: argparse.Namespace) -> int:
     if not rerun:
         return 130
     result = rerun[0]
-    same = (
-        result.outcome == row.outcome
-        and abs(result.mission_time_s - row.mission_time_s) < 1e-9
-    )
+    same = result.outcome == row.outcome and abs(result.mission_time_s - row.mission_time_s) < 1e-9
     print(
         f"{args.run_id} (seed {spec.seed}): {row.outcome} in {row.mission_time_s:.2f} s "
         f"before, {result.outcome} in {result.mission_time_s:.2f} s now "

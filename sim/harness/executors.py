@@ -18,6 +18,7 @@ import os
 import signal
 from collections.abc import Iterator
 from concurrent.futures import Executor
+from typing import Any
 from urllib.parse import urlsplit
 
 from threadpoolctl import threadpool_limits
@@ -72,6 +73,34 @@ def open_executor(backend: str, jobs: int, executor: str | None = None) -> Itera
         yield threads
 
 
+class DaskPool(Executor):
+    """A Dask cluster as an executor that can tell when its scheduler is gone.
+
+    Once the client gives up reconnecting it closes, and the futures of runs in flight
+    may then never end: a campaign waited for ever after losing its scheduler (seen
+    once in `.ci/run`). So the campaign's loop asks ``lost`` instead of waiting on them.
+    """
+
+    def __init__(self, client: Any) -> None:
+        self._client = client
+        self._executor = client.get_executor()
+
+    def submit(self, fn: Any, /, *args: Any, **kwargs: Any) -> concurrent.futures.Future[Any]:
+        return self._executor.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._executor.shutdown(wait=wait)
+
+    @property
+    def lost(self) -> bool:
+        return self._client.status in ("closing", "closed")
+
+
+def scheduler_lost(pool: Executor) -> bool:
+    """Whether ``pool`` is a Dask cluster whose scheduler went away."""
+    return isinstance(pool, DaskPool) and pool.lost
+
+
 @contextlib.contextmanager
 def _dask_executor(address: str) -> Iterator[Executor]:
     try:
@@ -87,7 +116,7 @@ def _dask_executor(address: str) -> Iterator[Executor]:
             "--executor", f"cannot reach the Dask scheduler at {address}: {error}"
         ) from None
     with client:
-        yield client.get_executor()
+        yield DaskPool(client)
         if client.status != "running":
             # The scheduler went away: the client cancelled every run it had not returned.
             raise SwarmSearchError(
