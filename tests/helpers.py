@@ -31,6 +31,7 @@ from swarm_agent.protocol import (
     Belief,
     Clock,
     Cmd,
+    Keys,
     LinkState,
     Message,
     MicPacket,
@@ -41,6 +42,7 @@ from swarm_agent.protocol import (
     Proximity,
     Tracking,
     Wheels,
+    encode,
 )
 from swarm_agent.transport import use_small_runtime
 
@@ -61,6 +63,7 @@ __all__ = [
     "example_messages",
     "free_tcp_port",
     "kill_namespace",
+    "lockstep_payloads",
     "obs_fields",
     "processes_with",
     "read_json",
@@ -658,3 +661,19 @@ def write_demo_mission(path: Path) -> Path:
         cases=(("C1", (0.0, 0.0), (0.85, 0.85)),),
         extra='[source]\nnoise = "noisy"\n\n[agent]\nbelief_period_s = 1.0\n',
     )
+
+
+def lockstep_payloads(ticks: int) -> list[tuple[str, bytes]]:
+    """What a 4-robot lockstep mission sends per tick: the clock, each pose and command."""
+    keys = Keys("speed")
+    payloads = []
+    for tick in range(ticks):
+        t = tick * 0.02
+        payloads.append(
+            (keys.clock, encode(Clock(t=t, tick=tick, lockstep=True, sent=[(0, 1, 1)] * 4)))
+        )
+        for robot in range(4):
+            payloads.append((keys.pose(robot), encode(Pose(t=t, x=0.1, y=0.2, yaw=0.3))))
+            command = Cmd(t=t, v=0.1, omega=0.0, lockstep=Barrier(tick=tick))
+            payloads.append((keys.cmd(robot), encode(command)))
+    return payloads

@@ -7,14 +7,13 @@ import io
 import json
 import logging
 import math
-import time
 from pathlib import Path
 from typing import Any
 
 import jsonschema
 import msgspec
 import pytest
-from helpers import example_messages
+from helpers import example_messages, lockstep_payloads
 from mcap.reader import make_reader
 
 from sim.recording.figures import pick_beliefs
@@ -26,10 +25,8 @@ from sim.recording.writer import RecordingWriter
 from swarm_agent.protocol import (
     MESSAGE_TYPES,
     PROTOCOL_VERSION,
-    Barrier,
     Belief,
     Clock,
-    Cmd,
     DropCounter,
     Keys,
     Message,
@@ -222,38 +219,25 @@ def test_a_deeply_nested_mission_payload_does_not_escape_the_recorder_callback(
     assert writer.drops.counts == {keys.mission: 1}
 
 
-def test_recorder_throughput_callback_and_writer(tmp_path: Path) -> None:
-    """The callback must keep up with Zenoh's thread, the writer with a lockstep mission
-    (about 2,000 to 8,000 messages per wall second on 2 cores)."""
-    keys = Keys("speed")
-    payloads = []
-    for tick in range(4000):
-        t = tick * 0.02
-        payloads.append(
-            (keys.clock, encode(Clock(t=t, tick=tick, lockstep=True, sent=[(0, 1, 1)] * 4)))
-        )
-        for robot in range(4):
-            payloads.append((keys.pose(robot), encode(Pose(t=t, x=0.1, y=0.2, yaw=0.3))))
-            command = Cmd(t=t, v=0.1, omega=0.0, lockstep=Barrier(tick=tick))
-            payloads.append((keys.cmd(robot), encode(command)))
-    with (tmp_path / "speed.mcap").open("wb") as stream:
-        recorder = Recorder(keys, RecordingWriter(stream))
-        started = time.perf_counter()
+def test_the_recorder_writes_every_message_of_a_lockstep_burst(tmp_path: Path) -> None:
+    """Every message handed to the callback is in the file (how fast: tests/bench,
+    ``test_recorder_speed``)."""
+    payloads = lockstep_payloads(500)
+    path = tmp_path / "burst.mcap"
+    with path.open("wb") as stream:
+        recorder = Recorder(Keys("speed"), RecordingWriter(stream))
         for key, payload in payloads:
             recorder.on_payload(key, payload)
-        callback_s = time.perf_counter() - started
-        started = time.perf_counter()
         recorder.start()
         recorder.close()
-        writer_s = time.perf_counter() - started
-    count = len(payloads)
-    per_callback_us = callback_s / count * 1e6
-    written_per_s = count / writer_s
-    print(f"\n{count} messages: callback {per_callback_us:.2f} us each, "
-          f"writer {written_per_s:,.0f} messages/s")  # fmt: skip
-    assert recorder.writer.messages == count
-    assert per_callback_us < 20.0
-    assert written_per_s > 10_000
+    assert recorder.writer.messages == len(payloads)
+    with path.open("rb") as stream:
+        raw = [
+            c.topic
+            for _, c, _ in make_reader(stream).iter_messages()
+            if c.topic.startswith("/swarm/")
+        ]
+    assert len(raw) == len(payloads)
 
 
 def test_belief_panels_show_the_belief_in_force_at_each_chosen_time() -> None:
