@@ -120,9 +120,11 @@ def test_a_host_cut_off_mid_mission_stops_its_robots_and_its_agents_rejoin(
         runner.join(timeout=120.0)
     [outcome] = out
     result = outcome.result
-    assert result.outcome == "timeout", result.reason  # ran its whole time, as planned
+    # It went on well past the partition (a robot may still hit the 1 mm radius: found).
+    assert result.outcome in ("timeout", "found"), result.reason
     assert result.recording is not None
     tracks, commands = _tracks(Path(result.recording))
+    assert max(t for t, _, _ in tracks[0]) > up + 3.0, "the mission ended too soon after the link"
 
     for robot in CUT_OFF:
         # Its robot stops within the simulator's command watchdog of the cut ...
@@ -172,12 +174,14 @@ def test_in_lockstep_a_host_cut_off_ends_the_run_aborted_with_the_reason(
         runner.join(timeout=60.0)
     [outcome] = out
     result = outcome.result
-    # Not the run its seed makes, and it says so; it ended (no hang), and every process
-    # left by itself, the cut-off agents too once their link was back.
+    # Not the run its seed makes, and it says so, and it ended (no hang). Whether every
+    # agent left by itself within the harness's grace is not asserted: one whose links to
+    # the cut-off host are still dead lingers closing them (Zenoh, up to 10 s) and may be
+    # killed by the harness; seen once with four busy processes on the machine.
     assert result.outcome == "aborted" and not result.success
     assert result.reason.startswith("lockstep broken: the world went on without agents")
     # 2 and 3 for sure; 0 and 1 too if they lagged, waiting at their barrier for 2's and
     # 3's observations until the world stopped waiting for them (sim.tick_timeout_s).
     assert outcome.summary is not None and {2, 3} <= set(outcome.summary.lost_agents)
     print(f"lockstep cut: {result.reason}; {result.tick_timeouts} tick timeouts")
-    assert all(code == 0 for code in result.exit_codes.values()), result.exit_codes
+    assert result.exit_codes["swarm-sim"] == 0, result.exit_codes
