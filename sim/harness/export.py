@@ -14,13 +14,13 @@ from pathlib import Path
 from typing import Any
 
 from sim.recording.reader import RecordingError
+from sim.recording.ros_extra import ros_namespace
 from swarm_agent.console import LEVELS
 from swarm_agent.errors import ConfigError
 
 log = logging.getLogger("swarm_mission")
 
 RECORDING_NAME = "recording.mcap"
-EXTRA_HINT = "needs the ros extra: pip install 'swarm-search[ros]'"
 
 
 def add_export_parser(commands: Any) -> None:
@@ -72,16 +72,9 @@ def plan(source: Path, out: Path) -> list[tuple[Path, Path]]:
 
 
 def export_command(args: argparse.Namespace) -> int:
-    try:
-        from sim.recording import ros2, ros2bag  # noqa: PLC0415 (the optional ros extra)
-    except ImportError as error:
-        if error.name is None or not error.name.startswith("rosbags"):
-            raise
-        raise ConfigError("--rosbag2", EXTRA_HINT) from None
-    try:
-        namespace = ros2.check_ros_namespace(args.ros_namespace)
-    except ValueError as error:
-        raise ConfigError("--ros-namespace", str(error)) from None
+    namespace = ros_namespace(args.ros_namespace, needed_by="--rosbag2")
+    from sim.recording import ros2bag  # noqa: PLC0415 (the optional ros extra, there now)
+
     pairs = plan(args.source, args.rosbag2)
     for recording, bag in pairs:
         bag.parent.mkdir(parents=True, exist_ok=True)

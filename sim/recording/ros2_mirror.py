@@ -16,9 +16,9 @@ import threading
 from collections import Counter
 from typing import Any
 
+from sim.recording.ros_extra import ros_namespace
 from swarm_agent import __version__
 from swarm_agent.console import LEVELS, console_main, setup_logging, stop_on_signals
-from swarm_agent.errors import ConfigError
 from swarm_agent.protocol import (
     Belief,
     DropCounter,
@@ -40,7 +40,6 @@ from swarm_agent.transport import (
 
 log = logging.getLogger("ros_mirror")
 
-EXTRA_HINT = "needs the ros extra: pip install 'swarm-search[ros]'"
 MIRRORED: dict[str, type[Message]] = {
     "pose": Pose,
     "belief": Belief,
@@ -128,26 +127,17 @@ class Mirror:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "ros-mirror")
-    try:
-        from sim.recording import ros2  # noqa: PLC0415 (the optional ros extra)
-    except ImportError as error:
-        if error.name is None or not error.name.startswith("rosbags"):
-            raise
-        raise ConfigError("rosbags", EXTRA_HINT) from None
-    try:
-        ros_namespace = ros2.check_ros_namespace(args.ros_namespace)
-    except ValueError as error:
-        raise ConfigError("--ros-namespace", str(error)) from None
+    ros_ns = ros_namespace(args.ros_namespace, needed_by="rosbags")
     keys = Keys(args.namespace or DEFAULT_NAMESPACE)
     stop = threading.Event()
     stop_on_signals(stop, log, "stopping the mirror")
     session = open_session(zenoh_config(args))
     try:
-        mirror = Mirror(keys, session, ros_namespace)
+        mirror = Mirror(keys, session, ros_ns)
         subscriber = session.declare_subscriber(keys.everything, payload_handler(mirror.handle))
         log.info(
             "mirroring %s as ROS 2 topics /%s/... on Zenoh keys %s/... and tf",
-            keys.everything, ros_namespace, ros_namespace,
+            keys.everything, ros_ns, ros_ns,
         )  # fmt: skip
         stop.wait()
         subscriber.undeclare()
