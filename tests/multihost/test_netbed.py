@@ -113,13 +113,18 @@ def started(host: Host, code: str, *args: object) -> Iterator[subprocess.Popen[s
         proc.wait()
 
 
-def reach(src: Host, addr: str, proto: str = "tcp", timeout: float = 1.0) -> str:
+# What is expected to arrive may take a loaded machine seconds (another Python process
+# starts first): it returns as soon as it does. What must not arrive is given 0.5 s.
+ARRIVE_S = 10.0
+
+
+def reach(src: Host, addr: str, proto: str = "tcp", timeout: float = ARRIVE_S) -> str:
     """What SRC gets when it sends to the echo server at ADDR: "ok", "timeout" or an errno."""
     out, _ = python(src, CLIENT, proto, addr, PORT, timeout).communicate(timeout=timeout + 10)
     return out.strip()
 
 
-def multicast(sender: Host, receiver: Host, timeout: float = 1.0) -> str:
+def multicast(sender: Host, receiver: Host, timeout: float = ARRIVE_S) -> str:
     """What RECEIVER heard on Zenoh's scouting group when SENDER sent to it."""
     with started(receiver, RECEIVER, GROUP, MCAST_PORT, timeout) as proc:
         python(sender, SENDER, GROUP, MCAST_PORT).wait(timeout=10)
