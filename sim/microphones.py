@@ -44,13 +44,8 @@ class MicrophoneArray:
         # Plain floats: four numpy elements cost more in overhead than in arithmetic, and
         # this runs for every robot at every tick.
         c, s = math.cos(yaw), math.sin(yaw)
-        true_spl = self.field.true_spl
-        levels = [true_spl(x + c * ox - s * oy, y + s * ox + c * oy) for ox, oy in self._offsets]
-        noisy = self.field.noise(driving_fraction, rng).apply_levels(levels)
-        to_amplitude = self.calibration.to_amplitude
-        return (
-            to_amplitude(noisy[0]),
-            to_amplitude(noisy[1]),
-            to_amplitude(noisy[2]),
-            to_amplitude(noisy[3]),
-        )
+        level_at = self.field.level_at
+        levels = [level_at(x + c * ox - s * oy, y + s * ox + c * oy) for ox, oy in self._offsets]
+        noisy = self.field.noisy_levels(levels, driving_fraction, rng)
+        a0, a1, a2, a3 = self.calibration.to_amplitudes(noisy)
+        return a0, a1, a2, a3

@@ -9,7 +9,7 @@ effect can be tested apart and the caller owns the random generator.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, overload
 
@@ -159,6 +159,33 @@ class SoundField:
         self.measured: GriddedField | None = None
         if source.kind == "measured":
             self.measured = measured_field(source)
+        self.level_at: Callable[[float, float], float] = self._scalar_level()
+        """``true_spl`` for one point as plain floats: the simulator's per-microphone path,
+        without the type dispatch (the same arithmetic, so the same bits)."""
+
+    def _scalar_level(self) -> Callable[[float, float], float]:
+        if self.measured is not None:
+            return self.measured.at
+        p0, (sx, sy) = self.source.p0_pa, self.position
+        hypot, log10, floor = math.hypot, math.log10, MIN_DISTANCE_M
+        reference = math.sqrt(2.0)
+
+        def direct(x: float, y: float) -> float:
+            r = max(hypot(x - sx, y - sy), floor)
+            return 20.0 * log10(p0 / (reference * r) / P_REF_PA)
+
+        reflection = self.source.reflection
+        if reflection is None:
+            return direct
+        rx, ry = reflection.position
+        gain = reflection.gain_db
+
+        def with_image(x: float, y: float) -> float:
+            r = max(hypot(x - rx, y - ry), floor)
+            image = 20.0 * log10(p0 / (reference * r) / P_REF_PA)
+            return energetic_sum_scalar(direct(x, y), image + gain)
+
+        return with_image
 
     @overload
     def true_spl(self, x: float, y: float) -> float: ...
@@ -190,27 +217,60 @@ class SoundField:
         so a robot's noise stream does not shift with whether it happens to be driving.
         """
         variant = self.source.noise
-        model = self.source.noise_model
         if variant == "clean":
             return CLEAN
         if variant == "noisy":
-            return PacketNoise(offset_db=float(rng.normal(0.0, model.sigma_db)))
-        s = min(max(float(driving_fraction), 0.0), 1.0)
-        common = float(rng.normal(0.0, model.lab_sigma_db))
-        outlier_draw = float(rng.random())
-        mic = int(rng.integers(MIC_COUNT))
-        low, high = model.outlier_db
-        spike = low + (high - low) * float(rng.random())  # rng.uniform's bits, 3x faster
-        jitter = float(rng.normal(0.0, model.motor_noise_db * s))
+            return PacketNoise(offset_db=self._noisy_offset(rng))
+        offset, outlier_mic, spike, floor = self._lab_like_draw(driving_fraction, rng)
         spikes = [0.0] * MIC_COUNT
-        outlier_mic: int | None = None
-        if outlier_draw < model.outlier_probability:
-            spikes[mic] = spike
-            outlier_mic = mic
-        floor = model.motor_noise_floor_db + 10.0 * math.log10(s) if s > 0.0 else None
+        if outlier_mic is not None:
+            spikes[outlier_mic] = spike
         return PacketNoise(
-            offset_db=common + jitter,
+            offset_db=offset,
             spikes_db=(spikes[0], spikes[1], spikes[2], spikes[3]),
             floor_db=floor,
             outlier_mic=outlier_mic,
         )
+
+    def noisy_levels(
+        self, levels: Sequence[float], driving_fraction: float, rng: np.random.Generator
+    ) -> list[float]:
+        """``noise(...).apply_levels(levels)`` with the same draws and arithmetic, without
+        building the ``PacketNoise``: this runs for every robot at every tick."""
+        variant = self.source.noise
+        if variant == "clean":
+            return list(levels)
+        if variant == "noisy":
+            offset = self._noisy_offset(rng)
+            return [level + offset + 0.0 for level in levels]
+        offset, outlier_mic, spike, floor = self._lab_like_draw(driving_fraction, rng)
+        out = []
+        for mic, true_level in enumerate(levels):
+            level = true_level if floor is None else energetic_sum_scalar(true_level, floor)
+            out.append(level + offset + (spike if mic == outlier_mic else 0.0))
+        return out
+
+    def _noisy_offset(self, rng: np.random.Generator) -> float:
+        return self.source.noise_model.sigma_db * rng.standard_normal()
+
+    def _lab_like_draw(
+        self, driving_fraction: float, rng: np.random.Generator
+    ) -> tuple[float, int | None, float, float | None]:
+        """The lab-like packet's offset, outlier microphone (or None), its spike and the
+        motor-noise floor (None when parked), always from five draws in this order.
+
+        ``sigma * standard_normal()`` is ``normal(0, sigma)`` to the bit, and the int32
+        draw takes the same bits as the default int64 one; both save half the call
+        (this runs for every robot at every tick).
+        """
+        model = self.source.noise_model
+        s = min(max(float(driving_fraction), 0.0), 1.0)
+        common = model.lab_sigma_db * rng.standard_normal()
+        outlier_draw = rng.random()
+        mic = int(rng.integers(MIC_COUNT, dtype=np.int32))
+        low, high = model.outlier_db
+        spike = low + (high - low) * rng.random()  # rng.uniform's bits, 3x faster
+        jitter = model.motor_noise_db * s * rng.standard_normal()
+        outlier_mic = mic if outlier_draw < model.outlier_probability else None
+        floor = model.motor_noise_floor_db + 10.0 * math.log10(s) if s > 0.0 else None
+        return common + jitter, outlier_mic, spike, floor

@@ -126,7 +126,8 @@ class World:
         body = self.robots[robot]
         left, right = epuck.wheel_speeds_mps(*epuck.clamp_twist(v, omega))
         sigma = self.mission.sim.motor_noise
-        gain_left, gain_right = self._motor_rngs[robot].normal(1.0, sigma, size=2)
+        # As Python floats: numpy scalars make the arithmetic below several times slower.
+        gain_left, gain_right = self._motor_rngs[robot].normal(1.0, sigma, size=2).tolist()
         limit = epuck.MAX_WHEEL_SPEED_MPS
         left = min(max(float(left * gain_left), -limit), limit)
         right = min(max(float(right * gain_right), -limit), limit)

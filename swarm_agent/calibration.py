@@ -46,6 +46,20 @@ class AmplitudeCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=Tr
         amplitude = 10.0 ** ((spl - self.offset_db) / self.gain_db)
         return int(min(max(round(amplitude), 0), MIC_MAX_AMPLITUDE))
 
+    def to_amplitudes(self, levels: Sequence[float]) -> list[int]:
+        """``to_amplitude`` of each level: the simulator's path for four microphones at
+        every tick, with comparisons instead of the slower ``min``/``max`` calls."""
+        offset, gain = self.offset_db, self.gain_db
+        out = []
+        for spl in levels:
+            amplitude = round(10.0 ** ((spl - offset) / gain))
+            out.append(
+                MIC_MAX_AMPLITUDE
+                if amplitude > MIC_MAX_AMPLITUDE
+                else (0 if amplitude < 0 else amplitude)
+            )
+        return out
+
     def save(self, path: str | Path) -> None:
         Path(path).write_bytes(msgspec.json.format(msgspec.json.encode(self)) + b"\n")
 

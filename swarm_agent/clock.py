@@ -54,5 +54,6 @@ class SimulatedClock:
             return False
         self._t = t
         self._tick = tick
-        self._started.set()
+        if not self._started.is_set():  # set() takes a lock: not at every tick
+            self._started.set()
         return True

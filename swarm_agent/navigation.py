@@ -205,14 +205,15 @@ class Navigator:
             if self._is_peer(peer) and math.hypot(peer.x - x, peer.y - y) < reach
         ]
         seen = [self._see(peer, x, y, yaw, course) for peer in neighbours]
-        if self._must_yield(neighbours, seen):
+        # Most steps have no peer within reach: the rules are not even asked then.
+        if neighbours and self._must_yield(neighbours, seen):
             if self._yielded_s < self.yield_patience_s:
                 self._yielded_s += max(dt, 0.0)
                 return NavCommand(v=0.0, omega=0.0, arrived=False, yielding=True)
         else:
             self._yielded_s = 0.0
 
-        obstacle = self._in_the_way(neighbours, seen, distance)
+        obstacle = self._in_the_way(neighbours, seen, distance) if neighbours else None
         if (obstacle is not None) != self._steering:
             self._steering = obstacle is not None
             self.heading.reset()
@@ -227,7 +228,7 @@ class Navigator:
         else:
             v = cruise * math.cos(error)
 
-        block = self._blocking(neighbours, seen)
+        block = self._blocking(neighbours, seen) if neighbours else None
         if block is not None:
             v = 0.0
             omega = self._turn_away(omega, block)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import SignalSettings
-from swarm_agent.epuck import MIC_BODY_RADIUS_CM
+from swarm_agent.epuck import MIC_BODY_RADIUS_CM, MIC_MAX_AMPLITUDE
 from swarm_agent.signal import (
     CENTRE_WEIGHTS,
     OutlierFilter,
@@ -139,3 +140,10 @@ def test_pipeline_weights_before_calibrating() -> None:
     sens = [100, 400, 250, 30]
     expected = calibration.to_spl(_paper_phi([float(s) for s in sens]))
     assert pipeline.process(sens) == pytest.approx(expected)
+
+
+def test_the_simulators_batch_conversion_equals_the_single_one() -> None:
+    calibration = AmplitudeCalibration(offset_db=17.76, gain_db=20.0)
+    levels = [float(x) for x in np.linspace(-40.0, 120.0, 4001)]  # both clips included
+    assert calibration.to_amplitudes(levels) == [calibration.to_amplitude(x) for x in levels]
+    assert {0, MIC_MAX_AMPLITUDE} <= set(calibration.to_amplitudes(levels))

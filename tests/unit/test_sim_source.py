@@ -160,3 +160,49 @@ def test_packet_clips_at_the_adc_range() -> None:
     mics = MicrophoneArray(field, AmplitudeCalibration(offset_db=0.0, gain_db=20.0))
     packet = mics.packet(0.0, 0.0, 0.0, driving_fraction=0.0, rng=np.random.default_rng(0))
     assert packet == (4095, 4095, 4095, 4095)
+
+
+@pytest.mark.parametrize("variant", ["clean", "noisy", "lab-like"])
+@pytest.mark.parametrize("reflected", [False, True])
+def test_the_per_tick_fast_path_gives_the_same_bits_as_the_general_one(
+    variant: str, reflected: bool
+) -> None:
+    # The simulator's packet uses level_at and noisy_levels; the study tools and the tests
+    # use true_spl and noise().apply_levels. A mission must not depend on which one ran.
+    reflection = Reflection(position=(0.9, -0.4), gain_db=-6.0) if reflected else None
+    model = NoiseModel(outlier_probability=0.3)  # outliers often enough to be drawn here
+    field = SoundField(
+        Source(position=(0.2, -0.3), noise=variant, noise_model=model, reflection=reflection)
+    )
+    fast, general = np.random.default_rng(11), np.random.default_rng(11)
+    points = np.random.default_rng(12).uniform(-1.0, 1.0, size=(300, 2))
+    for k, (x, y) in enumerate(points):
+        offsets = (0.0, 0.01, 0.02, 0.03)
+        levels = [field.level_at(x + d, y - d) for d in offsets]
+        assert levels == [field.true_spl(float(x + d), float(y - d)) for d in offsets]
+        driving = (k % 5) / 4.0
+        assert field.noisy_levels(levels, driving, fast) == field.noise(
+            driving, general
+        ).apply_levels(levels)
+    assert fast.random() == general.random()
+
+
+def test_the_lab_like_draws_are_the_documented_stream() -> None:
+    # Recorded missions replay from their seeds only while the draws stay these five, in
+    # this order, with numpy's own distributions: a faster draw must give the same bits.
+    model = NoiseModel(outlier_probability=0.3)
+    field = SoundField(Source(noise="lab-like", noise_model=model))
+    ours, reference = np.random.default_rng(21), np.random.default_rng(21)
+    low, high = model.outlier_db
+    for k in range(2_000):
+        s = (k % 5) / 4.0
+        offset, outlier_mic, spike, floor = field._lab_like_draw(s, ours)
+        common = reference.normal(0.0, model.lab_sigma_db)
+        outlier_draw = reference.random()
+        mic = int(reference.integers(4))
+        expected_spike = reference.uniform(low, high)
+        jitter = reference.normal(0.0, model.motor_noise_db * s)
+        assert offset == common + jitter
+        assert outlier_mic == (mic if outlier_draw < model.outlier_probability else None)
+        assert spike == pytest.approx(expected_spike, abs=1e-12)
+        assert (floor is None) == (s == 0.0)
