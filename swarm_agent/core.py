@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import msgspec
 
@@ -46,8 +47,7 @@ DRIVE_MEMORY_S = 0.2
 MAX_WAIT_S = 10.0
 
 
-@dataclass(frozen=True)
-class StepOutput:
+class StepOutput(NamedTuple):
     """What the runtime should do after one control step."""
 
     v: float

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from swarm_agent.config import Arena
 
@@ -31,8 +32,7 @@ PARALLEL_EPS = 1e-9
 """An outward direction cosine below this counts as parallel to the wall (rounding)."""
 
 
-@dataclass(frozen=True)
-class FencedTwist:
+class FencedTwist(NamedTuple):
     """The twist that is safe to drive, and whether the fence changed the command."""
 
     v: float

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 from swarm_agent.clock import SimulatedClock
@@ -184,8 +183,7 @@ class LockstepScheduler:
         )
 
 
-@dataclass(frozen=True)
-class TickStep:
+class TickStep(NamedTuple):
     """One tick's control step: the command to send, after the decision if one is due."""
 
     tick: int

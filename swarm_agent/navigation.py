@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from swarm_agent.config import AgentSettings, PidGains
 from swarm_agent.epuck import BODY_DIAMETER_M, clamp_twist
@@ -111,8 +111,7 @@ class Pid:
         return self._clip(proportional + ki * self._integral + derivative)
 
 
-@dataclass(frozen=True)
-class Neighbour:
+class Neighbour(NamedTuple):
     """What a peer last said about itself: its id, centre position and whether it moves."""
 
     robot: int
@@ -121,8 +120,7 @@ class Neighbour:
     moving: bool
 
 
-@dataclass(frozen=True)
-class NavCommand:
+class NavCommand(NamedTuple):
     """A body twist (m/s, rad/s) and why: ``arrived`` at the waypoint, ``yielding`` to a peer."""
 
     v: float
@@ -134,8 +132,7 @@ class NavCommand:
 STOP = NavCommand(v=0.0, omega=0.0, arrived=False, yielding=False)
 
 
-@dataclass(frozen=True)
-class _Seen:
+class _Seen(NamedTuple):
     """A peer relative to us: centre distance, bearing from our heading, from our course."""
 
     distance: float
