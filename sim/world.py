@@ -29,6 +29,30 @@ Sample = tuple[float, float, float]
 _STRAIGHT_OMEGA = 1e-9
 
 
+class MotorGains:
+    """One robot's stream of multiplicative wheel gains, ``normal(1, sigma)``, in pairs.
+
+    Drawn ``block`` pairs at a time: numpy's ``normal`` gives the same numbers for one call
+    of size 2n as for n calls of size 2 (each element is one draw in turn), and a call
+    costs more than the draws it makes at this size.
+    """
+
+    def __init__(self, rng: np.random.Generator, sigma: float, block: int = 256) -> None:
+        self._rng = rng
+        self._sigma = sigma
+        self._size = 2 * block
+        self._gains: list[float] = []
+        self._next = 0
+
+    def pair(self) -> tuple[float, float]:
+        i = self._next
+        if i >= len(self._gains):
+            self._gains = self._rng.normal(1.0, self._sigma, size=self._size).tolist()
+            i = 0
+        self._next = i + 2
+        return self._gains[i], self._gains[i + 1]
+
+
 @dataclass
 class RobotBody:
     """One robot's state; ``v`` and ``omega`` are the twist the wheels actually apply."""
@@ -90,7 +114,7 @@ class World:
         self.who: int | None = None
         self.collisions = 0
         self._overlapping: set[tuple[int, int]] = set()
-        self._motor_rngs: list[np.random.Generator] = []
+        self._motor_gains: list[MotorGains] = []
         self._mic_rngs: list[np.random.Generator] = []
         self.reset()
 
@@ -102,7 +126,10 @@ class World:
         world_seq, *robot_seqs = root.spawn(1 + self._count)
         layout_rng = np.random.default_rng(world_seq)
         streams = [seq.spawn(2) for seq in robot_seqs]
-        self._motor_rngs = [np.random.default_rng(motor) for motor, _ in streams]
+        sigma = self.mission.sim.motor_noise
+        self._motor_gains = [
+            MotorGains(np.random.default_rng(motor), sigma) for motor, _ in streams
+        ]
         self._mic_rngs = [np.random.default_rng(mic) for _, mic in streams]
         spacing = self.mission.sim.start_spacing_m
         starts = start_positions(self.mission.arena, self.case, self._count, spacing, layout_rng)
@@ -125,9 +152,7 @@ class World:
         """
         body = self.robots[robot]
         left, right = epuck.wheel_speeds_mps(*epuck.clamp_twist(v, omega))
-        sigma = self.mission.sim.motor_noise
-        # As Python floats: numpy scalars make the arithmetic below several times slower.
-        gain_left, gain_right = self._motor_rngs[robot].normal(1.0, sigma, size=2).tolist()
+        gain_left, gain_right = self._motor_gains[robot].pair()
         limit = epuck.MAX_WHEEL_SPEED_MPS
         left = min(max(float(left * gain_left), -limit), limit)
         right = min(max(float(right * gain_right), -limit), limit)

@@ -90,7 +90,8 @@ class Geofence:
 
     def limit(self, x: float, y: float, yaw: float, v: float, omega: float) -> FencedTwist:
         """The command ``(v, omega)`` for a robot at ``(x, y, yaw)``, cut by the fence."""
-        if not all(math.isfinite(value) for value in (x, y, yaw, v, omega)):
+        finite = math.isfinite
+        if not (finite(x) and finite(y) and finite(yaw) and finite(v) and finite(omega)):
             return STOP
         if v == 0.0:
             return FencedTwist(0.0, omega, False)

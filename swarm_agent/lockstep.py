@@ -110,8 +110,14 @@ class LockstepScheduler:
         With nobody to wait for the world does not run on alone: it would race to the
         time limit in a blink and report a timeout that no agent took part in.
         """
-        waited = [r for r in self.alive if r not in self.lagging]
-        return bool(waited) and all(tick in self._answers[r] for r in waited)
+        waited = False
+        for robot in self.alive:
+            if robot in self.lagging:
+                continue
+            if tick not in self._answers[robot]:
+                return False
+            waited = True
+        return waited
 
     def may_step(self) -> bool:
         need = self.need

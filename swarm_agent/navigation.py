@@ -82,9 +82,10 @@ class Pid:
         self._previous = None
 
     def _clip(self, value: float) -> float:
-        if self.limit is None:
+        limit = self.limit
+        if limit is None:
             return value
-        return min(max(value, -self.limit), self.limit)
+        return -limit if value < -limit else (limit if value > limit else value)
 
     def update(self, error: float, dt: float) -> float:
         """The control output for ``error`` after ``dt`` seconds, within +-limit."""
@@ -196,10 +197,11 @@ class Navigator:
         # Only peers within reach of any rule below can change the command; the rest are
         # dropped before their bearings are worked out (16 robots: 15 peers every step).
         reach = max(settings.safe_distance_m, CONTACT_DISTANCE_M)
+        me = self.robot_id
         neighbours = [
             peer
             for peer in neighbours
-            if self._is_peer(peer) and math.hypot(peer.x - x, peer.y - y) < reach
+            if peer.robot != me and math.hypot(peer.x - x, peer.y - y) < reach
         ]
         seen = [self._see(peer, x, y, yaw, course) for peer in neighbours]
         # Most steps have no peer within reach: the rules are not even asked then.

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sim.placement import formation
-from sim.world import World, integrate_unicycle
+from sim.world import MotorGains, World, integrate_unicycle
 from swarm_agent import epuck
 from swarm_agent.config import MissionFile, parse_mission
 
@@ -283,3 +283,12 @@ def test_same_seed_same_run_different_seed_different_run() -> None:
     other = _scripted_run(4)
     assert first[0] != other[0]
     assert first[1] != other[1]
+
+
+def test_motor_gains_drawn_in_blocks_are_the_pairwise_draws() -> None:
+    # Recorded missions replay from their seeds only if a block of draws is the same
+    # numbers as the pair-by-pair draws it replaces.
+    blocked = MotorGains(np.random.default_rng(9), 0.05, block=7)
+    pairwise = np.random.default_rng(9)
+    for _ in range(100):
+        assert blocked.pair() == tuple(pairwise.normal(1.0, 0.05, size=2).tolist())
