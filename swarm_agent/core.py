@@ -230,9 +230,12 @@ class AgentCore:
         assert self.pose is not None
         self._last_sample_t = now
         drive = self._drive if now - self._drove_at <= DRIVE_MEMORY_S else 0.0
-        values = (now, self.pose.x, self.pose.y, spl, drive)
-        for column, value in zip(self._batch, values, strict=True):
-            column.append(value)
+        t, x, y, level, drives = self._batch
+        t.append(now)
+        x.append(self.pose.x)
+        y.append(self.pose.y)
+        level.append(spl)
+        drives.append(drive)
         self.stats.samples += 1
 
     @property

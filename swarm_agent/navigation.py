@@ -160,6 +160,7 @@ class Navigator:
         self._waypoint: tuple[float, float] | None = None
         self._steering = False
         self._yielded_s = 0.0
+        self._reach = max(settings.safe_distance_m, CONTACT_DISTANCE_M)
 
     def reset(self) -> None:
         """Forget the controllers' state (e.g. after a pose timeout)."""
@@ -196,14 +197,15 @@ class Navigator:
         course = math.atan2(dy, dx)
         # Only peers within reach of any rule below can change the command; the rest are
         # dropped before their bearings are worked out (16 robots: 15 peers every step).
-        reach = max(settings.safe_distance_m, CONTACT_DISTANCE_M)
-        me = self.robot_id
-        neighbours = [
-            peer
-            for peer in neighbours
-            if peer.robot != me and math.hypot(peer.x - x, peer.y - y) < reach
-        ]
-        seen = [self._see(peer, x, y, yaw, course) for peer in neighbours]
+        seen: list[_Seen] = []
+        if neighbours:
+            reach, me = self._reach, self.robot_id
+            neighbours = [
+                peer
+                for peer in neighbours
+                if peer.robot != me and math.hypot(peer.x - x, peer.y - y) < reach
+            ]
+            seen = [self._see(peer, x, y, yaw, course) for peer in neighbours]
         # Most steps have no peer within reach: the rules are not even asked then.
         if neighbours and self._must_yield(neighbours, seen):
             if self._yielded_s < self.yield_patience_s:
