@@ -164,8 +164,7 @@ def test_agent_0_cannot_keep_robot_3_alive_for_the_epuck_bridge(lab: Lab) -> Non
     time.sleep(GRACE_S)
     assert tokens.now() == {keys.alive(0)}
     # What the bridge would get by asking (LeaveCheck does), rather than by following:
-    replies = bridge.liveliness().get(keys.alive("*"), timeout=5.0)
-    assert [str(r.ok.key_expr) for r in replies if r.ok is not None] == [keys.alive(0)]
+    assert ask_tokens(bridge, keys.alive("*"), until=keys.alive(0)) == [keys.alive(0)]
 
     agent_3 = lab.open("agent-3")
     real = agent_3.liveliness().declare_token(keys.alive(3))
@@ -175,6 +174,19 @@ def test_agent_0_cannot_keep_robot_3_alive_for_the_epuck_bridge(lab: Lab) -> Non
     time.sleep(GRACE_S)
     assert tokens.now() == {keys.alive(0)}
     assert spoofed and own
+
+
+def ask_tokens(session: zenoh.Session, key: str, *, until: str) -> list[str]:
+    """Every token liveliness queries for ``key`` returned, asked again while ``until`` is
+    not among them (with four busy processes one query once came back empty, though the
+    subscriber had the token). All answers count: a spoofed token in any of them shows."""
+    deadline = time.monotonic() + ARRIVE_S
+    answered: set[str] = set()
+    while until not in answered and time.monotonic() < deadline:
+        replies = session.liveliness().get(key, timeout=5.0)
+        answered |= {str(r.ok.key_expr) for r in replies if r.ok is not None}
+        time.sleep(0.0 if until in answered else 0.2)
+    return sorted(answered)
 
 
 def wait_for_tokens(tokens: Tokens, expected: set[str]) -> bool:
