@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cho_factor, cho_solve
 from scipy.linalg.lapack import dpotri
 from scipy.optimize import minimize
 
 from swarm_agent.gp.kernel import HyperBounds, Hyperparameters, squared_distances
+from swarm_agent.gp.linalg import cholesky_lower, cholesky_solve
 
 FloatArray = NDArray[np.float64]
 
@@ -73,10 +73,10 @@ def negative_log_posterior(
     k = r * signal_var
     diagonal = noise_var / data.counts + 1e-8
     k.flat[:: p + 1] += diagonal
-    factor = cho_factor(k, lower=True, overwrite_a=True, check_finite=False)
-    alpha = cho_solve(factor, data.means, check_finite=False)
-    log_det = 2.0 * float(np.sum(np.log(np.diag(factor[0]))))
-    k_inv, info = dpotri(factor[0], lower=1, overwrite_c=1)
+    factor = cholesky_lower(k, overwrite=True, clean=False)
+    alpha = cholesky_solve(factor, data.means)
+    log_det = 2.0 * float(np.sum(np.log(np.diag(factor))))
+    k_inv, info = dpotri(factor, lower=1, overwrite_c=1)
     if info != 0:
         raise np.linalg.LinAlgError("kernel matrix inverse failed")
     inv_diag = np.diag(k_inv).copy()

@@ -59,14 +59,19 @@ class HyperBounds:
 
 def squared_distances(a: FloatArray, b: FloatArray) -> FloatArray:
     """Pairwise squared distances between the rows of ``a`` (n, 2) and ``b`` (m, 2)."""
-    d = (
-        np.einsum("ij,ij->i", a, a)[:, None]
-        + np.einsum("ij,ij->i", b, b)[None, :]
-        - 2.0 * (a @ b.T)
-    )
-    return np.maximum(d, 0.0)
+    # |a|^2 + |b|^2 - 2 a.b, evaluated in that order, in place: one n x m array, not four
+    # (the planner builds these at every refit; the same bits as the plain expression).
+    d = np.einsum("ij,ij->i", a, a)[:, None] + np.einsum("ij,ij->i", b, b)[None, :]
+    cross = a @ b.T
+    cross *= 2.0
+    d -= cross
+    return np.maximum(d, 0.0, out=d)
 
 
 def se_kernel(a: FloatArray, b: FloatArray, lengthscale: float, signal_var: float) -> FloatArray:
     """``signal_var * exp(-|a - b|^2 / (2 lengthscale^2))`` for every pair of rows."""
-    return signal_var * np.exp(squared_distances(a, b) * (-0.5 / (lengthscale * lengthscale)))
+    k = squared_distances(a, b)
+    k *= -0.5 / (lengthscale * lengthscale)
+    np.exp(k, out=k)
+    k *= signal_var
+    return k

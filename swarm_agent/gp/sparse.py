@@ -18,10 +18,10 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cholesky, solve_triangular
 
 from swarm_agent.config import Arena
 from swarm_agent.gp.kernel import Hyperparameters, se_kernel
+from swarm_agent.gp.linalg import cholesky_lower, solve_lower
 
 FloatArray = NDArray[np.float64]
 
@@ -61,10 +61,8 @@ class SparseField:
         m = len(self.inducing)
         k_mm = self._k(self.inducing)
         k_mm[np.diag_indices(m)] += JITTER * hyper.signal_var
-        self._chol_mm = cholesky(k_mm, lower=True, check_finite=False)
-        self._inv_chol_mm = solve_triangular(
-            self._chol_mm, np.eye(m), lower=True, check_finite=False
-        )
+        self._chol_mm = cholesky_lower(k_mm)
+        self._inv_chol_mm = solve_lower(self._chol_mm, np.eye(m))
         self._g = np.zeros((m, m))
         self._u = np.zeros(m)
         self._h = np.zeros(m)
@@ -95,8 +93,8 @@ class SparseField:
         noise = self.hyper.noise_var
         inner = self._inv_chol_mm @ self._g @ self._inv_chol_mm.T / noise
         inner[np.diag_indices(m)] += 1.0
-        chol_b = cholesky(inner, lower=True, check_finite=False)
-        p2 = solve_triangular(chol_b, self._inv_chol_mm, lower=True, check_finite=False)
+        chol_b = cholesky_lower(inner)
+        p2 = solve_lower(chol_b, self._inv_chol_mm)
         b = (self._h - self.offset * self._u) / (self.scale * noise)
         self._weights = p2.T @ (p2 @ b)
         self._cov_correction = self._inv_chol_mm.T @ self._inv_chol_mm - p2.T @ p2

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+import scipy.linalg
 from threadpoolctl import threadpool_limits
 
 from sim.bench.data import DecisionData, generate, paper_mission
@@ -20,6 +21,7 @@ from swarm_agent.gp.cells import CellStore
 from swarm_agent.gp.exact import ExactGP
 from swarm_agent.gp.hyper import PooledData, Prior, fit_hyperparameters, negative_log_posterior
 from swarm_agent.gp.kernel import se_kernel, squared_distances
+from swarm_agent.gp.linalg import cholesky_lower, cholesky_solve, solve_lower
 from swarm_agent.gp.naive import RefitEveryDecisionBelief
 from swarm_agent.gp.sparse import SparseField
 
@@ -543,3 +545,42 @@ def test_naive_belief_agrees_with_the_field_belief() -> None:
     assert float(np.max(fast_std)) < 1.0
     assert naive.fixed_mean().shape == (121,)
     assert naive.prior_std_db == pytest.approx(fast.prior_std_db, rel=0.5)
+
+
+def test_the_in_place_kernel_gives_the_bits_of_the_plain_expression() -> None:
+    # Recorded missions replay only while the planner's kernel rounds as it always did.
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = rng.uniform(-5, 5, (int(rng.integers(1, 500)), 2))
+        b = rng.uniform(-5, 5, (int(rng.integers(1, 100)), 2))
+        lengthscale, signal_var = rng.uniform(0.1, 3.0), rng.uniform(0.1, 10.0)
+        plain = np.maximum(
+            np.einsum("ij,ij->i", a, a)[:, None]
+            + np.einsum("ij,ij->i", b, b)[None, :]
+            - 2.0 * (a @ b.T),
+            0.0,
+        )
+        assert np.array_equal(squared_distances(a, b), plain)
+        expected = signal_var * np.exp(plain * (-0.5 / (lengthscale * lengthscale)))
+        assert np.array_equal(se_kernel(a, b, lengthscale, signal_var), expected)
+
+
+def test_the_direct_lapack_calls_give_scipy_linalgs_bits() -> None:
+    rng = np.random.default_rng(3)
+    for size in (1, 5, 25, 80):
+        a = rng.normal(size=(size, size))
+        spd = a @ a.T + size * np.eye(size)
+        b = rng.normal(size=(size, 3))
+        lower = scipy.linalg.cholesky(spd, lower=True, check_finite=False)
+        assert np.array_equal(cholesky_lower(spd), lower)
+        factor = scipy.linalg.cho_factor(spd, lower=True, check_finite=False)
+        assert np.array_equal(np.tril(cholesky_lower(spd, clean=False)), np.tril(factor[0]))
+        assert np.array_equal(
+            cholesky_solve(lower, b), scipy.linalg.cho_solve((lower, True), b, check_finite=False)
+        )
+        assert np.array_equal(
+            solve_lower(lower, b),
+            scipy.linalg.solve_triangular(lower, b, lower=True, check_finite=False),
+        )
+    with pytest.raises(np.linalg.LinAlgError):
+        cholesky_lower(-np.eye(3))
