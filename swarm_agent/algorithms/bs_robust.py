@@ -20,7 +20,10 @@ and uses that:
   next leg, so every leg ends in samples the motors did not touch; legs are ``leg_s``
   long at the nominal speed (8 s, twice the paper's V*T), so there are fewer stops;
 - a peak of the belief reached ``decoy_visits`` times without the mission ending is a
-  decoy (a reflection, a weaker second source): the argmax leaves it out.
+  decoy (a reflection, a weaker second source): the argmax leaves it out; but only once
+  the robots have covered ``decoy_surround`` of the disc around it. A peak at the edge of
+  the data may be the flank of the true source (the field rises on beyond it): marked a
+  decoy, it shut the source out of the argmax in the lab-like field.
 
 Everything else is BS-P's.
 """
@@ -58,6 +61,7 @@ class RobustParams(BayesSwarmParams, forbid_unknown_fields=True, frozen=True):
     decoy_radius_m: NonNegative = 0.5
     decoy_peak_db: NonNegative = 3.0
     decoy_visits: Annotated[int, msgspec.Meta(ge=1)] = 2
+    decoy_surround: Fraction = 0.6
 
 
 class DriveBias:
@@ -170,6 +174,9 @@ class BayesSwarmRobust(BayesSwarmP):
         if len(self._visited_peaks) < self.robust.decoy_visits:
             return
         centre = np.mean(self._visited_peaks, axis=0)
+        around = np.sum((self.coverage.points - centre) ** 2, axis=1) <= radius**2
+        if np.mean(self.coverage.visited.ravel()[around]) < self.robust.decoy_surround:
+            return  # a peak at the edge of the data: the field may rise beyond it (kept)
         self._visited_peaks = []
         self._decoys |= np.sum((self.coverage.points - centre) ** 2, axis=1) <= radius**2
         self.decoys.append((float(centre[0]), float(centre[1])))

@@ -122,7 +122,7 @@ def _argmax(planner: BayesSwarmRobust, grid_mean: np.ndarray) -> tuple[float, fl
 
 
 def test_a_peak_reached_twice_without_the_source_becomes_a_decoy() -> None:
-    planner = _planner(decoy_radius_m=0.5, decoy_visits=2)
+    planner = _planner(decoy_radius_m=0.5, decoy_visits=2, decoy_surround=0.0)
     reflection = (0.3, -0.6)
     grid_mean = _peak_grid(planner, reflection)
     first = _argmax(planner, grid_mean)
@@ -139,6 +139,26 @@ def test_a_peak_reached_twice_without_the_source_becomes_a_decoy() -> None:
     [decoy] = planner.decoys
     assert np.hypot(decoy[0] - 0.3, decoy[1] + 0.6) < 0.1
     assert np.hypot(third[0] - decoy[0], third[1] - decoy[1]) > 0.5  # the argmax left it
+
+
+def test_a_peak_is_a_decoy_only_once_its_surroundings_are_covered() -> None:
+    # Reached twice at its centre only, a peak may be the flank of the true source: the
+    # field can rise on where no robot has been. Covered all round, it is a decoy.
+    planner = _planner(decoy_radius_m=0.5, decoy_visits=2, decoy_surround=0.6)
+    reflection = (0.3, -0.6)
+    grid_mean = _peak_grid(planner, reflection)
+    for _ in range(3):
+        here = _argmax(planner, grid_mean)
+        planner.coverage.stamp(np.array([here[0]]), np.array([here[1]]))
+    assert planner.decoys == []
+    angles = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+    for r in (0.15, 0.3, 0.45):  # the robots circled it
+        planner.coverage.stamp(0.3 + r * np.cos(angles), -0.6 + r * np.sin(angles))
+    for _ in range(3):
+        here = _argmax(planner, grid_mean)
+        planner.coverage.stamp(np.array([here[0]]), np.array([here[1]]))
+    [decoy] = planner.decoys
+    assert np.hypot(decoy[0] - 0.3, decoy[1] + 0.6) < 0.15
 
 
 def test_a_flat_belief_marks_no_decoy() -> None:
