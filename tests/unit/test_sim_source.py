@@ -206,3 +206,11 @@ def test_the_lab_like_draws_are_the_documented_stream() -> None:
         assert outlier_mic == (mic if outlier_draw < model.outlier_probability else None)
         assert spike == pytest.approx(expected_spike, abs=1e-12)
         assert (floor is None) == (s == 0.0)
+
+
+def test_the_noisy_draw_is_numpys_normal() -> None:
+    field = SoundField(Source(noise="noisy"))
+    ours, reference = np.random.default_rng(22), np.random.default_rng(22)
+    sigma = field.source.noise_model.sigma_db
+    for _ in range(2_000):
+        assert field.noise(0.0, ours).offset_db == reference.normal(0.0, sigma)
