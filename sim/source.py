@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import TYPE_CHECKING, overload
 
 import numpy as np
@@ -54,11 +55,15 @@ def _point_spl(
 ) -> float | FloatArray:
     sx, sy = source_xy
     if isinstance(x, int | float) and isinstance(y, int | float):
-        r = max(math.hypot(x - sx, y - sy), MIN_DISTANCE_M)
-        return 20.0 * math.log10(p0_pa / (math.sqrt(2.0) * r) / P_REF_PA)
+        return _scalar_point_spl(p0_pa, sx, sy, x, y)
     dist = np.hypot(np.asarray(x, dtype=np.float64) - sx, np.asarray(y, dtype=np.float64) - sy)
     r_arr = np.maximum(dist, MIN_DISTANCE_M)
     return np.asarray(20.0 * np.log10(p0_pa / (math.sqrt(2.0) * r_arr) / P_REF_PA))
+
+
+def _scalar_point_spl(p0_pa: float, sx: float, sy: float, x: float, y: float) -> float:
+    r = max(math.hypot(x - sx, y - sy), MIN_DISTANCE_M)
+    return 20.0 * math.log10(p0_pa / (math.sqrt(2.0) * r) / P_REF_PA)
 
 
 @overload
@@ -166,24 +171,16 @@ class SoundField:
     def _scalar_level(self) -> Callable[[float, float], float]:
         if self.measured is not None:
             return self.measured.at
-        p0, (sx, sy) = self.source.p0_pa, self.position
-        hypot, log10, floor = math.hypot, math.log10, MIN_DISTANCE_M
-        reference = math.sqrt(2.0)
-
-        def direct(x: float, y: float) -> float:
-            r = max(hypot(x - sx, y - sy), floor)
-            return 20.0 * log10(p0 / (reference * r) / P_REF_PA)
-
+        p0 = self.source.p0_pa
+        direct = partial(_scalar_point_spl, p0, *self.position)
         reflection = self.source.reflection
         if reflection is None:
             return direct
-        rx, ry = reflection.position
+        image = partial(_scalar_point_spl, p0, *reflection.position)
         gain = reflection.gain_db
 
         def with_image(x: float, y: float) -> float:
-            r = max(hypot(x - rx, y - ry), floor)
-            image = 20.0 * log10(p0 / (reference * r) / P_REF_PA)
-            return energetic_sum_scalar(direct(x, y), image + gain)
+            return energetic_sum_scalar(direct(x, y), image(x, y) + gain)
 
         return with_image
 

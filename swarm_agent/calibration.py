@@ -43,12 +43,11 @@ class AmplitudeCalibration(msgspec.Struct, frozen=True, forbid_unknown_fields=Tr
 
     def to_amplitude(self, spl: float) -> int:
         """Raw amplitude the microphone reports at ``spl``, clipped to the ADC range."""
-        amplitude = 10.0 ** ((spl - self.offset_db) / self.gain_db)
-        return int(min(max(round(amplitude), 0), MIC_MAX_AMPLITUDE))
+        return self.to_amplitudes((spl,))[0]
 
     def to_amplitudes(self, levels: Sequence[float]) -> list[int]:
-        """``to_amplitude`` of each level: the simulator's path for four microphones at
-        every tick, with comparisons instead of the slower ``min``/``max`` calls."""
+        """``to_amplitude`` of each level at once: the simulator converts four microphones
+        at every tick (comparisons, not the slower ``min``/``max`` calls)."""
         offset, gain = self.offset_db, self.gain_db
         out = []
         for spl in levels:

@@ -142,8 +142,11 @@ def test_pipeline_weights_before_calibrating() -> None:
     assert pipeline.process(sens) == pytest.approx(expected)
 
 
-def test_the_simulators_batch_conversion_equals_the_single_one() -> None:
+def test_amplitudes_are_the_rounded_model_clipped_to_the_adc() -> None:
     calibration = AmplitudeCalibration(offset_db=17.76, gain_db=20.0)
     levels = [float(x) for x in np.linspace(-40.0, 120.0, 4001)]  # both clips included
-    assert calibration.to_amplitudes(levels) == [calibration.to_amplitude(x) for x in levels]
+    model = [round(10.0 ** ((x - 17.76) / 20.0)) for x in levels]
+    expected = [min(max(a, 0), MIC_MAX_AMPLITUDE) for a in model]
+    assert calibration.to_amplitudes(levels) == expected
+    assert [calibration.to_amplitude(x) for x in levels] == expected
     assert {0, MIC_MAX_AMPLITUDE} <= set(calibration.to_amplitudes(levels))
