@@ -93,6 +93,10 @@ class AgentStats(msgspec.Struct, kw_only=True):
     stale_peers_forgotten: int = 0
     supervisor_stops: int = 0
     supervisor_lost: int = 0  # times the judge's token left (a dead judge, or a partition)
+    # wall seconds from such a leave to the token's return: how long the robot stood for it
+    # (a Zenoh mesh may report a leave and the return within milliseconds when a link to
+    # another peer closes)
+    supervisor_absent_s: float = 0.0
     # (robot, clock time, why) whenever a peer's plan stopped counting: it left, or hung.
     peers_forgotten: list[tuple[int, float, str]] = []
 

@@ -173,9 +173,12 @@ class AgentNode:
                 self.stop.set()
 
     def _on_supervisor_join(self, _key: str) -> None:
+        left = self._supervisor_left_at
         with self._lock:
             self.core.on_supervisor(True)
-        if self._supervisor_left_at is not None:
+            if left is not None:
+                self.core.stats.supervisor_absent_s += time.monotonic() - left
+        if left is not None:
             log.info("the supervisor is back")
         self._supervisor_left_at = None
 

@@ -19,6 +19,7 @@ from sim.harness.runner import RunOutcome, RunSpec, run_mission
 CMD_TIMEOUT_S = 0.5  # sim.cmd_timeout_s: a robot without a fresh command stops
 MARGIN_S = 0.5  # for a loaded machine: the simulator's step and the recorder's clock
 PARTITION_S = 5.0  # longer than the 2 s lease: peers see the cut-off agents leave
+ABSENT_S = 1.0  # under the 2 s lease: a process that froze shows, a routing blip does not
 ROBOTS = 4
 CUT_OFF = (2, 3)  # the robots whose agents run on the host that loses its link
 
@@ -135,21 +136,31 @@ def test_a_host_cut_off_mid_mission_stops_its_robots_and_its_agents_rejoin(
         # yield to a peer in its way).
         heard = [t for t in commands[robot] if t > up]
         assert heard, f"agent {robot}'s commands never came back"
+        # (Its agent hears of the world's leave only when the link is back: Zenoh closes
+        # the dead link then, and reports the token gone and back within milliseconds.)
+        stats = json.loads((Path(result.dir or "") / f"agent-{robot}.json").read_text())
         moved = _first_move(tracks[robot], up)
         print(f"robot {robot}: stopped {stopped:.2f} s after the cut; its commands back "
               f"{heard[0] - up:.2f} s after the link, driving "
-              f"{'-' if moved is None else f'{moved - up:.2f} s'} after it")  # fmt: skip
-    # The others went on: the agents that kept their link never lost the world (with one
-    # Zenoh thread a process froze while it closed its dead links, and its peers saw it
-    # leave), and their commands paused at most while the dead links closed: Zenoh
-    # lingers on a closing TCP link's unsent data until the link is back (or 10 s).
+              f"{'-' if moved is None else f'{moved - up:.2f} s'} after it; without the "
+              f"world {stats['supervisor_absent_s']:.2f} s")  # fmt: skip
+    # The others went on: the agents that kept their link kept the world (with one Zenoh
+    # thread a process froze while it closed its dead links, and its peers saw it leave
+    # for seconds; the mesh may report the world's token gone and back within
+    # milliseconds as the cut-off peers' links close, seen once: 17 ms), and their
+    # commands paused at most while the dead links closed: Zenoh lingers on a closing
+    # TCP link's unsent data until the link is back (or 10 s).
     for robot in set(range(ROBOTS)) - set(CUT_OFF):
         stats = json.loads((Path(result.dir or "") / f"agent-{robot}.json").read_text())
-        assert stats["supervisor_lost"] == 0, f"agent {robot} lost the world"
+        absent = stats["supervisor_absent_s"]
+        assert absent <= ABSENT_S, f"agent {robot} lost the world for {absent:.2f} s"
         sent = [t for t in commands[robot] if down - 0.5 <= t <= up + 0.5]
         pause = max(b - a for a, b in itertools.pairwise(sent))
         assert pause <= PARTITION_S + MARGIN_S, f"agent {robot}'s commands paused {pause:.2f} s"
-        print(f"agent {robot} (kept its link): longest pause in its commands {pause:.2f} s")
+        print(
+            f"agent {robot} (kept its link): longest pause in its commands {pause:.2f} s, "
+            f"without the world {absent:.3f} s ({stats['supervisor_lost']} leaves)"
+        )
     # The cut-off agents caught up from their peers' history: each holds, in a plan, every
     # observation its peers held when it came back.
     for robot in CUT_OFF:
