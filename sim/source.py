@@ -110,16 +110,6 @@ class PacketNoise:
             spl = np.asarray(_energetic_sum(spl, self.floor_db), dtype=np.float64)
         return np.asarray(spl + self.offset_db + np.asarray(self.spikes_db), dtype=np.float64)
 
-    def apply_levels(self, spl_per_mic: Sequence[float]) -> list[float]:
-        """``apply`` for four plain floats: the simulator's per-tick path, without numpy."""
-        offset = self.offset_db
-        floor = self.floor_db
-        out = []
-        for true_level, spike in zip(spl_per_mic, self.spikes_db, strict=True):
-            level = true_level if floor is None else energetic_sum_scalar(true_level, floor)
-            out.append(level + offset + spike)
-        return out
-
 
 def energetic_sum_scalar(a: float, b: float) -> float:
     """``energetic_sum`` for two floats, with the math module (no numpy overhead)."""
@@ -232,8 +222,8 @@ class SoundField:
     def noisy_levels(
         self, levels: Sequence[float], driving_fraction: float, rng: np.random.Generator
     ) -> list[float]:
-        """``noise(...).apply_levels(levels)`` with the same draws and arithmetic, without
-        building the ``PacketNoise``: this runs for every robot at every tick."""
+        """``noise(...).apply(levels)`` in plain floats, with the same draws: the
+        simulator's path (every robot, every tick), so no ``PacketNoise`` and no numpy."""
         variant = self.source.noise
         if variant == "clean":
             return list(levels)

@@ -111,7 +111,7 @@ def generate(
         x[:, r], y[:, r], waypoints[:, r] = _drive(mission, path_rng, t_tick)
         true = field.true_spl(x[:, r], y[:, r])
         for k in range(ticks):
-            levels = field.noise(driving, noise_rng).apply_levels([float(true[k])] * MIC_COUNT)
+            levels = field.noisy_levels([float(true[k])] * MIC_COUNT, driving, noise_rng)
             spl[k, r] = levels[0]  # clean and noisy offset all four microphones alike
 
     return DecisionData(

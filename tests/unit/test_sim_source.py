@@ -164,11 +164,10 @@ def test_packet_clips_at_the_adc_range() -> None:
 
 @pytest.mark.parametrize("variant", ["clean", "noisy", "lab-like"])
 @pytest.mark.parametrize("reflected", [False, True])
-def test_the_per_tick_fast_path_gives_the_same_bits_as_the_general_one(
-    variant: str, reflected: bool
-) -> None:
-    # The simulator's packet uses level_at and noisy_levels; the study tools and the tests
-    # use true_spl and noise().apply_levels. A mission must not depend on which one ran.
+def test_the_per_tick_path_is_the_general_model(variant: str, reflected: bool) -> None:
+    # The simulator's packet uses level_at and noisy_levels; the maps and the tests use
+    # true_spl and noise().apply: the same draws, and the same levels (the scalar level to
+    # the bit; the noise in plain floats against numpy's logaddexp to rounding).
     reflection = Reflection(position=(0.9, -0.4), gain_db=-6.0) if reflected else None
     model = NoiseModel(outlier_probability=0.3)  # outliers often enough to be drawn here
     field = SoundField(
@@ -181,9 +180,8 @@ def test_the_per_tick_fast_path_gives_the_same_bits_as_the_general_one(
         levels = [field.level_at(x + d, y - d) for d in offsets]
         assert levels == [field.true_spl(float(x + d), float(y - d)) for d in offsets]
         driving = (k % 5) / 4.0
-        assert field.noisy_levels(levels, driving, fast) == field.noise(
-            driving, general
-        ).apply_levels(levels)
+        expected = field.noise(driving, general).apply(levels)
+        assert field.noisy_levels(levels, driving, fast) == pytest.approx(expected, abs=1e-9)
     assert fast.random() == general.random()
 
 
