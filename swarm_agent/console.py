@@ -43,6 +43,17 @@ def stop_on_signals(stop: threading.Event, logger: logging.Logger, doing: str) -
     signal.signal(signal.SIGHUP, on_signal)
 
 
+def wait_for_stop(stop: threading.Event, poll_s: float = 0.1) -> None:
+    """Block the main thread until ``stop`` is set, waking every ``poll_s`` seconds.
+
+    A plain ``stop.wait()`` can sleep forever: the kernel may deliver SIGINT to one of
+    Zenoh's threads, and then CPython only flags the signal; its handler runs when the
+    main thread next executes bytecode, which a lock wait without a timeout never does.
+    """
+    while not stop.wait(poll_s):
+        pass
+
+
 def console_main(prog: str) -> Callable[[Callable[P, int]], Callable[P, int]]:
     """The one error path of every console script: its ``main`` returns an exit code, and
     an error of ours or an OS error on its inputs and outputs (a busy port, a full disk,

@@ -13,7 +13,13 @@ from sim.fake_epuck.server import FakeFleet, PosePublisher
 from sim.options import add_world_arguments, resolve_world
 from sim.world import World
 from swarm_agent import __version__
-from swarm_agent.console import LEVELS, console_main, setup_logging, stop_on_signals
+from swarm_agent.console import (
+    LEVELS,
+    console_main,
+    setup_logging,
+    stop_on_signals,
+    wait_for_stop,
+)
 from swarm_agent.errors import ConfigError
 from swarm_agent.protocol import Keys
 from swarm_agent.transport import (
@@ -163,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
             case.name,
             *world.source,
         )
-        stop.wait()
+        wait_for_stop(stop)
     finally:
         if publisher is not None:
             publisher.stop()

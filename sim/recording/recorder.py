@@ -20,6 +20,7 @@ import msgspec
 import zenoh
 
 from sim.recording.writer import RecordingWriter
+from swarm_agent.console import wait_for_stop
 from swarm_agent.protocol import FINAL_PHASES, Keys, MissionState
 from swarm_agent.transport import liveliness_handler, open_session, payload_handler
 
@@ -148,7 +149,7 @@ class Recorder:
                     if self.ready.is_set():
                         token = session.liveliness().declare_token(self.keys.ready("recorder"))
                         log.info("every robot's commands arrive: the mission may start")
-                stop.wait()
+                wait_for_stop(stop)
                 subscriber.undeclare()
                 alive.undeclare()
                 if token is not None:

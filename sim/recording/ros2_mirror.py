@@ -18,7 +18,13 @@ from typing import Any
 
 from sim.recording.ros_extra import ros_namespace
 from swarm_agent import __version__
-from swarm_agent.console import LEVELS, console_main, setup_logging, stop_on_signals
+from swarm_agent.console import (
+    LEVELS,
+    console_main,
+    setup_logging,
+    stop_on_signals,
+    wait_for_stop,
+)
 from swarm_agent.protocol import (
     Belief,
     DropCounter,
@@ -139,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
             "mirroring %s as ROS 2 topics /%s/... on Zenoh keys %s/... and tf",
             keys.everything, ros_ns, ros_ns,
         )  # fmt: skip
-        stop.wait()
+        wait_for_stop(stop)
         subscriber.undeclare()
         mirror.close()
     finally:

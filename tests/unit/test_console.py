@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import errno
+import logging
+import signal
+import threading
 
 import pytest
 
-from swarm_agent.console import console_main
+from swarm_agent.console import console_main, stop_on_signals, wait_for_stop
 from swarm_agent.errors import ConfigError, OutputError, SwarmSearchError
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def _exit(error: BaseException) -> int:
@@ -51,3 +56,28 @@ def test_the_exit_code_of_the_program_passes_through() -> None:
         return code
 
     assert main(0) == 0 and main(130) == 130
+
+
+def test_a_signal_that_lands_on_another_thread_still_ends_the_wait() -> None:
+    """The kernel may hand SIGINT to any thread (Zenoh has several); the wait must wake."""
+    stop, idle, fallback_fired = threading.Event(), threading.Event(), threading.Event()
+    saved = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
+    worker = threading.Thread(target=idle.wait, daemon=True)
+    worker.start()
+
+    def give_up() -> None:
+        fallback_fired.set()
+        stop.set()
+
+    fallback = threading.Timer(10.0, give_up)
+    try:
+        stop_on_signals(stop, logging.getLogger("test"), "stopping")
+        threading.Timer(0.2, signal.pthread_kill, (worker.ident, signal.SIGINT)).start()
+        fallback.start()
+        wait_for_stop(stop)
+    finally:
+        fallback.cancel()
+        idle.set()
+        for signum, handler in saved.items():
+            signal.signal(signum, handler)
+    assert not fallback_fired.is_set(), "SIGINT on a worker thread never ran the handler"
