@@ -42,6 +42,7 @@ unit: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check swarm_agent sim bridges tests
+	$(BIN)/ruff format --check swarm_agent sim bridges tests
 
 typecheck: $(STAMP)
 	$(BIN)/mypy

@@ -257,9 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.gain_db is not None and not (math.isfinite(args.gain_db) and args.gain_db > 0):
         raise ConfigError("--gain-db", "must be a positive number of dB per decade")
-    data = read_measurements(
-        args.csv, amplitude_columns=_columns(args), spl_column=args.spl_column
-    )
+    data = read_measurements(args.csv, amplitude_columns=_columns(args), spl_column=args.spl_column)
     try:
         fit = fit_calibration(
             data.amplitudes, data.spl, gain_db=args.gain_db, saturated=data.saturated

@@ -112,14 +112,14 @@ def test_other_algorithms_tables_their_order_and_the_checkouts_place_do_not_coun
 ) -> None:
     (tmp_path / "field.csv").write_text("x,y,spl\n0,0,60\n1,1,61\n0,1,60.5\n")
     body = '[source]\nkind = "measured"\nmeasured_csv = "field.csv"\n'
-    tables = '[algorithms.pso]\ninertia = 0.5\n[algorithms.bs-p]\nfit_points = 80\n'
+    tables = "[algorithms.pso]\ninertia = 0.5\n[algorithms.bs-p]\nfit_points = 80\n"
     first = write_mission(tmp_path / "m.toml", extra=body + tables)
     rows = _rows(_specs(first))
     # Elsewhere (another checkout), other algorithms' tables changed and reordered.
     moved = tmp_path / "elsewhere"
     moved.mkdir()
     (moved / "field.csv").write_text((tmp_path / "field.csv").read_text())
-    swapped = '[algorithms.bs-p]\nfit_points = 80\n[algorithms.pso]\ninertia = 0.9\n'
+    swapped = "[algorithms.bs-p]\nfit_points = 80\n[algorithms.pso]\ninertia = 0.9\n"
     second = write_mission(moved / "m.toml", extra=body + swapped)
     prints = Fingerprints()
     assert [prints.of(s) for s in _specs(second)] == [r.fingerprint for r in rows]

@@ -231,8 +231,7 @@ def test_without_the_extra_the_mirror_names_it_in_one_line(
         monkeypatch.setitem(sys.modules, name, None)
     assert mirror_main(["--namespace", "unit", "--no-multicast"]) == 2
     assert capsys.readouterr().err == (
-        "swarm-ros-mirror: error: rosbags: needs the ros extra: "
-        "pip install 'swarm-search[ros]'\n"
+        "swarm-ros-mirror: error: rosbags: needs the ros extra: pip install 'swarm-search[ros]'\n"
     )
 
 
