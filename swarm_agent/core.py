@@ -76,6 +76,7 @@ class AgentStats(msgspec.Struct, kw_only=True):
 
     decisions: int = 0
     decision_wall_s: float = 0.0
+    decision_times_s: list[float] = []  # each decision's wall time, in order
     samples: int = 0
     peer_samples: int = 0
     obs_batches_sent: int = 0
@@ -487,11 +488,16 @@ class AgentCore:
             algorithm.tell_plan(robot, waypoint)
         return algorithm.ask(request.position, request.t)
 
-    def finish_decision(self, proposal: Proposal, now: float, *, charge_s: float) -> None:
-        """Adopt a proposal. ``charge_s`` holds the robot still for the planning time spent."""
+    def finish_decision(
+        self, proposal: Proposal, now: float, *, charge_s: float, wall_s: float | None = None
+    ) -> None:
+        """Adopt a proposal. ``charge_s`` holds the robot still for the planning time spent;
+        ``wall_s`` is the time the decision took (default ``charge_s``), for the report."""
         self.deciding = False
         self.stats.decisions += 1
-        self.stats.decision_wall_s += charge_s
+        took = charge_s if wall_s is None else wall_s
+        self.stats.decision_wall_s += took
+        self.stats.decision_times_s.append(took)
         self.hold_until = now + charge_s * self.settings.planning_time_charge
         margin = self.settings.arena_margin_m
         try:

@@ -6,6 +6,7 @@ import resource
 from collections.abc import Mapping
 
 import msgspec
+import numpy as np
 
 from swarm_agent.core import AgentCore, AgentStats
 
@@ -32,6 +33,10 @@ class AgentReport(AgentStats, kw_only=True):
     ended_t: float | None = None
     obs_stamps: list[float] = []
     held_obs: dict[str, list[tuple[int, int]]] = {}
+    # of ``decision_times_s``; None before the first decision
+    decision_p50_s: float | None = None
+    decision_p95_s: float | None = None
+    decision_max_s: float | None = None
 
 
 def cpu_seconds() -> float:
@@ -50,6 +55,8 @@ def agent_report(
     """The agent's counters and what it holds."""
     robot = core.robot_id
     own = core.archive.batches.get(robot, {})
+    times = core.stats.decision_times_s
+    p50, p95 = np.percentile(times, [50, 95]).tolist() if times else (None, None)
     return AgentReport(
         **msgspec.structs.asdict(core.stats),
         robot=robot,
@@ -66,6 +73,9 @@ def agent_report(
         ended_t=ended_t,
         obs_stamps=[own[seq].stamp for seq in sorted(own)],
         held_obs={str(r): list(runs) for r, runs in core.archive.held_runs().items()},
+        decision_p50_s=p50,
+        decision_p95_s=p95,
+        decision_max_s=max(times) if times else None,
     )
 
 

@@ -509,8 +509,9 @@ class AgentNode:
                 elapsed = time.perf_counter() - started
                 with self._lock:
                     # In the lab the robot stood still while it planned: nothing to charge.
-                    self.core.finish_decision(proposal, self.clock.now(), charge_s=0.0)
-                    self.core.stats.decision_wall_s += elapsed
+                    self.core.finish_decision(
+                        proposal, self.clock.now(), charge_s=0.0, wall_s=elapsed
+                    )
             except Exception:
                 log.exception("algorithm %s failed to decide", self.core.algorithm.name)
                 with self._lock:

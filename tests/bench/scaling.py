@@ -14,8 +14,8 @@ Per row it measures:
 - CPU per agent per mission second over the running window (``/proc/PID/stat`` sampled
   every 0.1 s and interpolated at the simulator's running and final moments; the
   report's ``cpu_s`` also counts start-up and exit, and is kept in the JSON);
-- decisions, and their mean wall time (the reports hold only the sum
-  ``decision_wall_s`` and the count: no p50/p95 can be had from them);
+- decisions, and their wall time: mean, p50 and p95 over every agent's decisions (the
+  reports' ``decision_times_s``);
 - traffic, from the recording (``recording.mcap``, every message on the mission's keys
   with the recorder's receive time): messages and bytes per key kind over the running
   window; per robot per second what its agent sent (obs + plan + cmd + belief), and,
@@ -61,6 +61,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -444,6 +445,8 @@ class Row:
     decisions: int | None = None
     decisions_per_agent_per_mission_s: float | None = None
     decision_mean_ms: float | None = None
+    decision_p50_ms: float | None = None
+    decision_p95_ms: float | None = None
     agent_cpu_per_mission_s: dict[str, float] | None = None  # running window: mean, max
     agent_cpu_total_s: dict[str, float] | None = None  # the reports' cpu_s: mean, max
     sim_cpu_per_mission_s: float | None = None
@@ -576,9 +579,11 @@ def measure_row(
         row.agent_netns = len(spaces) or None
     if reports:
         row.agent_cpu_total_s = _mean_max([float(r.get("cpu_s", 0.0)) for r in reports])
-        wall = sum(float(r.get("decision_wall_s", 0.0)) for r in reports)
-        if result.decisions and wall > 0:
-            row.decision_mean_ms = 1000 * wall / result.decisions
+        times = [float(t) for r in reports for t in r.get("decision_times_s", [])]
+        if times:
+            row.decision_mean_ms = 1000 * statistics.fmean(times)
+            p50, p95 = np.percentile(times, [50, 95])
+            row.decision_p50_ms, row.decision_p95_ms = 1000 * float(p50), 1000 * float(p95)
         row.barrier_timeouts = sum(int(r.get("barrier_timeouts", 0)) for r in reports)
         row.obs_gaps = sum(int(r.get("obs_gaps", 0)) for r in reports)
         row.dropped_messages = sum(int(r.get("dropped_total", 0)) for r in reports)
@@ -658,7 +663,7 @@ LINKS = {"connect": "mesh", "router": "router"}
 COLUMNS = (
     "robots", "hosts", "clock", "links", "algorithm", "arena", "outcome", "discovery s",
     "ticks / wall s", "mission s / wall s", "tick timeouts",
-    "agent CPU s / mission s (mean, max)", "decisions", "decision ms (mean)",
+    "agent CPU s / mission s (mean, max)", "decisions", "decision ms (mean, p50, p95)",
     "sent msg/s per robot", "sent kB/s per robot", "recv msg/s per agent (derived)",
     "recv kB/s per agent (derived)", "row wall s",
 )  # fmt: skip
@@ -674,7 +679,8 @@ def _cells(row: Row) -> list[str]:
         outcome, _f(row.startup_s), _f(row.ticks_per_wall_s),
         _f(row.mission_s_per_wall_s, 2), _f(row.tick_timeouts, 0),
         f"{_f(cpu['mean'], 3)}, {_f(cpu['max'], 3)}" if cpu else "-",
-        _f(row.decisions, 0), _f(row.decision_mean_ms),
+        _f(row.decisions, 0),
+        ", ".join(_f(v) for v in (row.decision_mean_ms, row.decision_p50_ms, row.decision_p95_ms)),
         _rate(row, "sent_msgs_per_mission_s"), _rate(row, "sent_bytes_per_mission_s", 1000, 2),
         _rate(row, "derived_recv_peer_msgs_per_mission_s"),
         _rate(row, "derived_recv_peer_bytes_per_mission_s", 1000, 2), f"{row.row_wall_s:.1f}",
@@ -705,8 +711,8 @@ def markdown(rows: list[Row], command: str, host: dict[str, Any]) -> str:
         "running window, counted in the recording. Received (derived, a model): every peer's "
         "obs and plan from the same recording; the JSON adds the agent's own pose and mic, "
         "the clock and the mission state. Bytes: MessagePack payloads, no Zenoh framing. "
-        "Agent CPU: `/proc` over the running window. Decision ms: the reports' "
-        "`decision_wall_s / decisions` (they hold no p50/p95). Discovery: spawning the first "
+        "Agent CPU: `/proc` over the running window. Decision ms: over every agent's "
+        "`decision_times_s`. Discovery: spawning the first "
         "process to the mission running. Every host is a network namespace of this one "
         "machine: more hosts add network hops, not cores.",
         "",
