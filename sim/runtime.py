@@ -46,7 +46,7 @@ from swarm_agent.transport import (
     LeaveCheck,
     fast_publisher,
     liveliness_handler,
-    open_session,
+    opened_session,
     payload_handler,
 )
 
@@ -328,7 +328,7 @@ class SimNode:
 
     def run(self, conf: zenoh.Config) -> int:
         keys = self.keys
-        with open_session(conf) as session:
+        with opened_session(conf) as session:
             for robot in self.robots:
                 self._pubs[f"pose{robot}"] = fast_publisher(session, keys.pose(robot))
                 self._pubs[f"mic{robot}"] = fast_publisher(session, keys.mic(robot))

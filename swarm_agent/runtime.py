@@ -49,7 +49,7 @@ from swarm_agent.transport import (
     fast_publisher,
     join_handler_threads,
     liveliness_handler,
-    open_session,
+    opened_session,
     payload_handler,
 )
 
@@ -604,7 +604,7 @@ class AgentNode:
         simulated = isinstance(self.clock, SimulatedClock)
         planner = threading.Thread(target=self._plan_loop, name="planner", daemon=True)
         planner.start()
-        with open_session(conf) as session:
+        with opened_session(conf) as session:
             self._cmd_pub = fast_publisher(session, keys.cmd(self.robot_id))
             self._obs_pub = session.declare_publisher(keys.obs(self.robot_id))
             self._plan_pub = session.declare_publisher(keys.plan(self.robot_id))

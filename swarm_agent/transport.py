@@ -9,6 +9,7 @@ this module.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import ipaddress
 import json
@@ -18,7 +19,7 @@ import re
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 # One thread for all of Zenoh's runtimes. Missions run 5-17 processes on 2 cores, and
@@ -177,6 +178,23 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
         return zenoh.open(conf)
     except Exception as error:  # zenoh raises its own ZError type
         raise ConfigError("zenoh", f"cannot open a session: {_without_sources(error)}") from None
+
+
+@contextlib.contextmanager
+def opened_session(conf: zenoh.Config) -> Iterator[zenoh.Session]:
+    """``open_session`` for a ``with`` block; the session is closed with ``close()`` at
+    its end.
+
+    Not ``with zenoh.open(...)``: the session's own ``__exit__`` needs the Python object
+    to itself, and raises ``RuntimeError: Already borrowed`` while another thread is inside
+    one of its methods (a history query, a liveliness check); the process then aborted at
+    exit (64 agents in the scaling benchmark). ``close()`` shares the object.
+    """
+    session = open_session(conf)
+    try:
+        yield session
+    finally:
+        session.close()
 
 
 def _without_sources(error: Exception) -> str:

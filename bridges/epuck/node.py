@@ -40,7 +40,7 @@ from swarm_agent.transport import (
     LeaveCheck,
     fast_publisher,
     liveliness_handler,
-    open_session,
+    opened_session,
     payload_handler,
 )
 
@@ -161,7 +161,7 @@ class EpuckBridge:
     def run(self, conf: zenoh.Config) -> int:
         """Bridge until ``stop`` is set, then zero every robot before closing its link."""
         keys = self.keys
-        with open_session(conf) as session:
+        with opened_session(conf) as session:
             for robot in self.links:
                 self._pubs[(robot, "mic")] = fast_publisher(session, keys.mic(robot))
                 self._pubs[(robot, "wheels")] = fast_publisher(session, keys.wheels(robot))

@@ -20,7 +20,7 @@ from bridges.mocap.faults import FaultFilter
 from bridges.mocap.reader import ReaderSupervisor
 from bridges.mocap.tracking import PoseUpdate, Tracker, TrackingUpdate
 from swarm_agent.protocol import Keys, encode
-from swarm_agent.transport import fast_publisher, open_session
+from swarm_agent.transport import fast_publisher, opened_session
 
 log = logging.getLogger("mocap")
 
@@ -54,7 +54,7 @@ class MocapNode:
 
     def run(self, conf: zenoh.Config) -> int:
         """Publish until ``stop`` is set; raises ``FatalReaderError`` if retrying is futile."""
-        with open_session(conf) as session:
+        with opened_session(conf) as session:
             poses = {robot: fast_publisher(session, self.keys.pose(robot)) for robot in self.names}
             tracking = {
                 robot: session.declare_publisher(self.keys.tracking(robot)) for robot in self.names

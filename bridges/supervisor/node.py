@@ -31,7 +31,7 @@ from swarm_agent.summary import MissionSummary, write_summary
 from swarm_agent.transport import (
     LeaveCheck,
     liveliness_handler,
-    open_session,
+    opened_session,
     payload_handler,
 )
 
@@ -193,7 +193,7 @@ class Supervisor:
 
     def run(self, conf: zenoh.Config) -> int:
         keys = self.keys
-        with open_session(conf) as session:
+        with opened_session(conf) as session:
             self._publisher = session.declare_publisher(
                 keys.mission, congestion_control=zenoh.CongestionControl.BLOCK
             )

@@ -29,7 +29,7 @@ from swarm_agent.faults import (
     parse_fault,
 )
 from swarm_agent.protocol import FINAL_PHASES, Clock, DropCounter, EdgeDecoder, Keys, MissionState
-from swarm_agent.transport import open_session, payload_handler
+from swarm_agent.transport import opened_session, payload_handler
 
 log = logging.getLogger("swarm_mission")
 
@@ -190,7 +190,7 @@ class FaultInjector:
         return time.monotonic() - self._start_wall
 
     def _run(self) -> None:
-        with open_session(self.conf) as session:
+        with opened_session(self.conf) as session:
             if self.simulated_clock:
                 handler = EdgeDecoder(Clock, self._drops).handler(self._on_clock)
                 key = self.keys.clock

@@ -51,7 +51,7 @@ from swarm_agent.config import NOISE_VARIANTS, Case, MissionFile, load_mission, 
 from swarm_agent.console import LEVELS, stop_on_signals
 from swarm_agent.errors import ConfigError
 from swarm_agent.protocol import DropCounter, EdgeDecoder, Keys, ObsBatch
-from swarm_agent.transport import open_session, payload_handler
+from swarm_agent.transport import opened_session, payload_handler
 
 log = logging.getLogger("swarm_mission")
 
@@ -291,7 +291,7 @@ def scan_command(args: argparse.Namespace) -> int:
     stop = threading.Event()
     stop_on_signals(stop, log, "stopping the scan")
     keys = Keys(namespace)
-    with open_session(_observer_config(port)) as session:
+    with opened_session(_observer_config(port)) as session:
         decoder = EdgeDecoder(ObsBatch, collector.drops)
         subscriber = session.declare_subscriber(
             keys.obs(0), payload_handler(decoder.handler(collector.on_obs))

@@ -22,7 +22,7 @@ import zenoh
 from sim.recording.writer import RecordingWriter
 from swarm_agent.console import wait_for_stop
 from swarm_agent.protocol import FINAL_PHASES, Keys, MissionState
-from swarm_agent.transport import liveliness_handler, open_session, payload_handler
+from swarm_agent.transport import liveliness_handler, opened_session, payload_handler
 
 log = logging.getLogger("record")
 
@@ -130,7 +130,7 @@ class Recorder:
         """Record until ``stop`` is set; the session is closed before the file is finished."""
         self.start()
         try:
-            with open_session(conf) as session:
+            with opened_session(conf) as session:
                 subscriber = session.declare_subscriber(
                     self.keys.everything, payload_handler(self.on_payload)
                 )
