@@ -11,6 +11,7 @@ from threadpoolctl import threadpool_limits
 
 from swarm_agent import __version__
 from swarm_agent.algorithms import registry
+from swarm_agent.algorithms.check import check_algorithm
 from swarm_agent.config import MissionFile, load_mission, resolved_instead_of
 from swarm_agent.console import (
     LEVELS,
@@ -20,7 +21,7 @@ from swarm_agent.console import (
     stop_on_signals,
 )
 from swarm_agent.core import build_core
-from swarm_agent.errors import ConfigError
+from swarm_agent.errors import ConfigError, UnknownAlgorithmError
 from swarm_agent.faults import AGENT_KEYS, add_net_fault_argument, link_faults_from
 from swarm_agent.protocol import Keys
 from swarm_agent.runtime import AgentNode
@@ -64,6 +65,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--stats", metavar="FILE", type=Path, help="write counters as JSON at exit")
     parser.add_argument("--list-algorithms", action="store_true", help="list installed algorithms")
+    parser.add_argument(
+        "--check-algorithm",
+        metavar="NAME",
+        help=(
+            "check an installed algorithm against the contract of docs/algorithms.md in a "
+            "short synthetic mission (with --config: its arena, agent settings and "
+            "[algorithms.NAME]); exit 1 if it breaks a promise"
+        ),
+    )
     parser.add_argument("--log-level", choices=LEVELS, default="info")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     add_net_fault_argument(parser, AGENT_KEYS)
@@ -93,6 +103,14 @@ def main(argv: list[str] | None = None) -> int:
         for name, cls in sorted(registry.available().items()):
             print(f"{name:16s} {cls.__module__}.{cls.__qualname__}")
         return 0
+    if args.check_algorithm:
+        mission = load_mission(args.config) if args.config else None
+        try:
+            report = check_algorithm(args.check_algorithm, mission=mission)
+        except UnknownAlgorithmError as error:
+            raise ConfigError("--check-algorithm", error.problem) from None
+        print("\n".join(report.lines()))
+        return 0 if report.ok else 1
     if args.id is None:
         parser.error("--id is required")
     setup_logging(args.log_level, f"robot-{args.id}")

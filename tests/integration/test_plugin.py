@@ -81,6 +81,19 @@ def test_list_algorithms_shows_the_plugin(plugin_env: dict[str, str]) -> None:
     assert "swarm_search_spiral.Spiral" in line
 
 
+def test_the_plugin_keeps_the_algorithm_contract(
+    plugin_env: dict[str, str], tmp_path: Path
+) -> None:
+    mission = tmp_path / "mission.toml"
+    mission.write_text(MISSION)
+    checked = subprocess.run(
+        [*_script("swarm-agent"), "--check-algorithm", "spiral", "--config", str(mission)],
+        capture_output=True, text=True, timeout=120, env=plugin_env, check=False,
+    )  # fmt: skip
+    assert checked.returncode == 0, checked.stdout + checked.stderr
+    assert checked.stdout.startswith("spiral: keeps the contract\n"), checked.stdout
+
+
 def test_mission_runs_with_the_plugin(plugin_env: dict[str, str], tmp_path: Path) -> None:
     mission = tmp_path / "mission.toml"
     mission.write_text(MISSION)
