@@ -71,7 +71,10 @@ def test_a_killed_agent_stops_its_robot_and_the_swarm_still_finds_the_source(
     outcome = _run(tmp_path, "kill:3@3")  # robot 3 is the one that finds it without faults
     result = outcome.result
     applied = _applied(outcome, "kill:3@3")
-    assert 3.0 <= applied["applied_t"] < 3.5
+    # Late by the harness's wake-up (docs/reliability.md): 0 to 14 ticks with four busy
+    # loops, 27 once with two missions beside them. A fault timed by the wall clock
+    # instead would land at 30 s or later, at lockstep speed.
+    assert 3.0 <= applied["applied_t"] < 4.0
     assert result.exit_codes["swarm-agent 3"] == -9
     assert result.success, result.reason
     assert result.found_by != 3
