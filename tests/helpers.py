@@ -212,8 +212,14 @@ class Proc:
             return ""
 
     def wait(self, timeout: float) -> int:
-        """The exit code; raises ``subprocess.TimeoutExpired`` after ``timeout`` seconds."""
-        return self.popen.wait(timeout=timeout)
+        """The exit code; a child still running after ``timeout`` seconds fails the test
+        with the tail of its log (a bare ``TimeoutExpired`` would say nothing of why)."""
+        try:
+            return self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(
+                f"{self.name} did not exit within {timeout:g} s\n{self.describe()}"
+            ) from None
 
     def signal(self, signum: int) -> None:
         with contextlib.suppress(ProcessLookupError):
