@@ -75,7 +75,6 @@ class AgentStats(msgspec.Struct, kw_only=True):
     """Counters an agent reports at exit (``swarm_agent.report.AgentReport`` adds the rest)."""
 
     decisions: int = 0
-    decision_wall_s: float = 0.0
     decision_times_s: list[float] = []  # each decision's wall time, in order
     samples: int = 0
     peer_samples: int = 0
@@ -495,9 +494,7 @@ class AgentCore:
         ``wall_s`` is the time the decision took (default ``charge_s``), for the report."""
         self.deciding = False
         self.stats.decisions += 1
-        took = charge_s if wall_s is None else wall_s
-        self.stats.decision_wall_s += took
-        self.stats.decision_times_s.append(took)
+        self.stats.decision_times_s.append(charge_s if wall_s is None else wall_s)
         self.hold_until = now + charge_s * self.settings.planning_time_charge
         margin = self.settings.arena_margin_m
         try:

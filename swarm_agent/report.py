@@ -33,7 +33,8 @@ class AgentReport(AgentStats, kw_only=True):
     ended_t: float | None = None
     obs_stamps: list[float] = []
     held_obs: dict[str, list[tuple[int, int]]] = {}
-    # of ``decision_times_s``; None before the first decision
+    # of ``decision_times_s``: their sum, and (None before the first decision) percentiles
+    decision_wall_s: float = 0.0
     decision_p50_s: float | None = None
     decision_p95_s: float | None = None
     decision_max_s: float | None = None
@@ -73,6 +74,7 @@ def agent_report(
         ended_t=ended_t,
         obs_stamps=[own[seq].stamp for seq in sorted(own)],
         held_obs={str(r): list(runs) for r, runs in core.archive.held_runs().items()},
+        decision_wall_s=sum(times),
         decision_p50_s=p50,
         decision_p95_s=p95,
         decision_max_s=max(times) if times else None,
