@@ -261,24 +261,9 @@ def _registration(report: CheckReport, cls: type[SearchAlgorithm], name: str) ->
 
 
 def _new(
-    cls: type[SearchAlgorithm],
-    name: str,
-    mission: MissionFile,
-    params: Mapping[str, Any],
-    seed: int,
+    cls: type[SearchAlgorithm], mission: MissionFile, params: Any, seed: int
 ) -> SearchAlgorithm:
-    settings = mission.agent
-    context = AlgorithmContext(
-        robot_id=0,
-        robots=ROBOTS,
-        arena=mission.arena,
-        margin_m=settings.arena_margin_m,
-        nominal_speed_mps=settings.nominal_speed_mps,
-        decision_horizon_s=settings.decision_horizon_s,
-        rng=registry.context_seed(seed, 0),
-        success_radius_m=mission.mission.success_radius_m,
-    )
-    return cls(context, registry.parse_params(name, cls, params))
+    return cls(registry.mission_context(mission, 0, seed, robots=ROBOTS), params)
 
 
 def _disturb_global_generators(seed: int) -> None:
@@ -306,8 +291,8 @@ def check_algorithm(
     """
     mission = mission or MissionFile()
     cls = cls or registry.algorithm_class(name)
-    table = dict(mission.algorithms.get(name, {}) if params is None else params)
-    registry.parse_params(name, cls, table)  # bad parameters are the user's error
+    table = mission.algorithms.get(name, {}) if params is None else params
+    parsed = registry.parse_params(name, cls, table)  # bad parameters: the user's error
     report = CheckReport(name)
     threads = threading.active_count()
     try:
@@ -315,7 +300,7 @@ def check_algorithm(
         flights = []
         for disturbance in (1, 2):
             _disturb_global_generators(disturbance)
-            algorithm = _call(report, "__init__", _new, cls, name, mission, table, seed)
+            algorithm = _call(report, "__init__", _new, cls, mission, parsed, seed)
             flights.append(_fly(report, algorithm, _Mission(algorithm.context), decisions))
             if len(flights) == 1:
                 _check_belief_map(report, algorithm)

@@ -113,10 +113,18 @@ def create_for_mission(
     name: str, mission: MissionFile, robot_id: int, seed: int, *, robots: int | None = None
 ) -> SearchAlgorithm:
     """Algorithm ``name`` for robot ``robot_id`` as ``swarm-agent`` builds it: the context
-    from the mission file (arena, agent settings, success radius), the robot's seeded RNG
-    and the ``[algorithms.<name>]`` table. ``robots`` overrides the team size."""
+    of ``mission_context`` and the ``[algorithms.<name>]`` table."""
+    context = mission_context(mission, robot_id, seed, robots=robots)
+    return create(name, context, mission.algorithms.get(name, {}))
+
+
+def mission_context(
+    mission: MissionFile, robot_id: int, seed: int, *, robots: int | None = None
+) -> AlgorithmContext:
+    """Robot ``robot_id``'s context from the mission file (arena, agent settings, success
+    radius) and its seeded RNG; ``robots`` overrides the team size."""
     settings = mission.agent
-    context = AlgorithmContext(
+    return AlgorithmContext(
         robot_id=robot_id,
         robots=robots or mission.mission.robots,
         arena=mission.arena,
@@ -126,7 +134,6 @@ def create_for_mission(
         rng=context_seed(seed, robot_id),
         success_radius_m=mission.mission.success_radius_m,
     )
-    return create(name, context, mission.algorithms.get(name, {}))
 
 
 def context_seed(seed: int, robot_id: int) -> np.random.Generator:
