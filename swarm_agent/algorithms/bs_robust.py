@@ -23,7 +23,10 @@ and uses that:
   decoy (a reflection, a weaker second source): the argmax leaves it out; but only once
   the robots have covered ``decoy_surround`` of the disc around it. A peak at the edge of
   the data may be the flank of the true source (the field rises on beyond it): marked a
-  decoy, it shut the source out of the argmax in the lab-like field.
+  decoy, it shut the source out of the argmax in the lab-like field;
+- when one point source explains what the swarm heard (``source_fit``: the law
+  ``L1 - 20 log10(r)`` fits the belief's cells within ``fit_rms_db``), the expected source
+  is where that source would be, not the GP's argmax, which never lies beyond the data.
 
 Everything else is BS-P's.
 """
@@ -39,11 +42,17 @@ import numpy as np
 
 from swarm_agent.algorithms.base import AlgorithmContext, FloatArray, Point, Proposal
 from swarm_agent.algorithms.bayes_swarm import BayesSwarmP, BayesSwarmParams, Fraction, NonNegative
+from swarm_agent.algorithms.source_fit import HeardLevels, fit_point_source
 from swarm_agent.config import Arena
 from swarm_agent.gp.cells import CellStore
 
 LISTENED_WITHIN_M = 0.05
 """A robot this close to where it last listened does not listen again before moving."""
+
+PLACE_M = 0.1
+"""Side of the cells whose mean levels the point-source fit weighs (m, times
+``arena_scale``): a fit over the belief's 2 cm cells cost 5 ms a decision at 32,000
+samples, most of it pooling them."""
 
 MAX_HELD_SAMPLES = 100_000
 """Samples heard driving kept for the case that driving proves harmless; beyond this the
@@ -62,6 +71,9 @@ class RobustParams(BayesSwarmParams, forbid_unknown_fields=True, frozen=True):
     decoy_peak_db: NonNegative = 3.0
     decoy_visits: Annotated[int, msgspec.Meta(ge=1)] = 2
     decoy_surround: Fraction = 0.6
+    fit_rms_db: NonNegative = 1.0
+    fit_min_places: Annotated[int, msgspec.Meta(ge=3)] = 6
+    fit_spread_m: NonNegative = 0.3
 
 
 class DriveBias:
@@ -112,11 +124,16 @@ class BayesSwarmRobust(BayesSwarmP):
         self._expected_index: int | None = None
         self._visited_peaks: list[FloatArray] = []
         self.decoys: list[Point] = []  # where decoys were found, for reports and tests
+        # what the point-source fit weighs: mean levels in cells coarser than the
+        # belief's 2 cm (at most 400 in the arena, however many samples there are)
+        self.places = CellStore(context.arena, PLACE_M * self.scale)
+        nx, ny = self.coverage.shape
+        self._fit_candidates = np.arange(nx * ny).reshape(nx, ny)[::2, ::2].ravel()
 
     def _believe(self, x: FloatArray, y: FloatArray, spl: FloatArray, drive: FloatArray) -> None:
         moving = drive > self.robust.still_below
         if self.driving_counts:
-            self.belief.add(x, y, spl)
+            self._add_to_belief(x, y, spl)
             return
         self.bias.add(x, y, spl, moving)
         if np.any(moving):
@@ -125,14 +142,20 @@ class BayesSwarmRobust(BayesSwarmP):
             while self._held_count > MAX_HELD_SAMPLES:
                 self._held_count -= len(self._held.popleft()[0])
         if np.any(~moving):
-            self.belief.add(x[~moving], y[~moving], spl[~moving])
+            self._add_to_belief(x[~moving], y[~moving], spl[~moving])
         bias = self.bias.bias_db
         if bias is not None and abs(bias) <= self.robust.bias_tolerance_db:
             self.driving_counts = True  # decided for the mission: no half-mixed belief
             for held in self._held:
-                self.belief.add(*held)
+                self._add_to_belief(*held)
             self._held.clear()
             self._held_count = 0
+
+    def _add_to_belief(self, x: FloatArray, y: FloatArray, spl: FloatArray) -> None:
+        """Samples for the belief, and for the places the point-source fit weighs."""
+        self.belief.add(x, y, spl)
+        keep = np.isfinite(x) & np.isfinite(y) & np.isfinite(spl)
+        self.places.add(x[keep], y[keep], spl[keep])
 
     def _open_argmax(self, grid_mean: FloatArray) -> int | None:
         """The argmax's grid index over the open arena minus every decoy (None when
@@ -143,15 +166,54 @@ class BayesSwarmRobust(BayesSwarmP):
         return int(np.argmax(np.where(open_points, grid_mean, -np.inf)))
 
     def _expected_source(self, grid_mean: FloatArray) -> Point:
-        """The argmax over the open arena minus every decoy: a peak of the belief that a
+        """Where one point source would be, if one explains the data (``_fitted_source``);
+        else the argmax over the open arena minus every decoy: a peak of the belief that a
         robot reached without ending the mission (a reflection, a second, weaker source).
         The paper's exclusion of visited places removes only the success radius around
         it, and the swarm then circles the peak's loud neighbourhood cell by cell."""
+        fitted = self._fitted_source()
+        if fitted is not None:
+            return fitted
         index = self._open_argmax(grid_mean)
         if index is None:
             return super()._expected_source(grid_mean)
         x, y = self.coverage.points[index]
         return float(x), float(y)
+
+    def _fitted_source(self) -> Point | None:
+        """The open grid point (every second one, minus decoys) where a point source fits
+        the belief's cells beside the decoys best, if the fit is within ``fit_rms_db``;
+        None while the data are too few or too close together to place a source (the
+        start's cluster of robots fits a source anywhere along the gradient)."""
+        params = self.robust
+        if params.fit_rms_db <= 0.0 or len(self.places) < params.fit_min_places:
+            return None
+        heard = self._heard_beside_decoys()
+        if len(heard.levels) < params.fit_min_places:
+            return None
+        spread = params.fit_spread_m * self.scale
+        if np.ptp(heard.positions[:, 0]) < spread and np.ptp(heard.positions[:, 1]) < spread:
+            return None
+        open_points = self.coverage.open_mask(self.context.margin_m) & ~self._decoys
+        every_second = self._fit_candidates[open_points[self._fit_candidates]]
+        fit = fit_point_source(heard, self.coverage.points[every_second])
+        if fit is None or fit.rms_db > params.fit_rms_db:
+            return None
+        return fit.position
+
+    def _heard_beside_decoys(self) -> HeardLevels:
+        """The places' mean levels minus those within ``decoy_radius_m`` of a decoy: they
+        hear the decoy, and with them in, no single source fits (reflection C3 over seeds
+        0-9, places of 2 cm: median 2.28 x the ideal with them, 2.09 without)."""
+        heard = HeardLevels.of(self.places)
+        if not self.decoys:
+            return heard
+        radius = self.robust.decoy_radius_m * self.scale
+        x, y = heard.positions[:, 0], heard.positions[:, 1]
+        keep = np.ones(len(heard.levels), dtype=bool)
+        for cx, cy in self.decoys:
+            keep &= np.hypot(x - cx, y - cy) > radius
+        return HeardLevels(heard.positions[keep], heard.counts[keep], heard.levels[keep])
 
     def _before_argmax(self, grid_mean: FloatArray) -> None:
         self._note_decoy(grid_mean)
