@@ -72,28 +72,36 @@ def test_heard_levels_are_each_cells_mean() -> None:
     assert np.allclose(heard.positions[order], [[0.02, 0.03], [0.55, 0.55]])
 
 
-def _told(planner: BayesSwarmRobust) -> BayesSwarmRobust:
-    """Every robot heard the point source standing still at the places above."""
-    x, y = _places()
-    for robot, (px, py) in enumerate(zip(x, y, strict=True)):
-        n = 20
+def _tell_places(
+    planner: BayesSwarmRobust, x: np.ndarray, y: np.ndarray, levels: np.ndarray
+) -> None:
+    """Each place heard at its level for 20 samples, standing still, by the robots in turn."""
+    n = 20
+    for index, (px, py, level) in enumerate(zip(x, y, levels, strict=True)):
         planner.tell(
-            robot % 4,
+            index % 4,
             Samples(
-                t=(robot + 0.02 * np.arange(n)).astype(np.float64),
+                t=(index + 0.02 * np.arange(n)).astype(np.float64),
                 x=np.full(n, px),
                 y=np.full(n, py),
-                spl=_level(np.full(n, px), np.full(n, py), SOURCE, 45.0),
+                spl=np.full(n, level),
                 drive=np.zeros(n),
             ),
         )
-    return planner
+
+
+def _planner(**params: float) -> BayesSwarmRobust:
+    algorithm = registry.create("bs-r", algorithm_context(0, 7), {"min_samples": 0, **params})
+    assert isinstance(algorithm, BayesSwarmRobust)
+    return algorithm
 
 
 def _bs_r(**params: float) -> BayesSwarmRobust:
-    algorithm = registry.create("bs-r", algorithm_context(0, 7), {"min_samples": 0, **params})
-    assert isinstance(algorithm, BayesSwarmRobust)
-    return _told(algorithm)
+    """A planner that heard the point source alone at the places above."""
+    planner = _planner(**params)
+    x, y = _places()
+    _tell_places(planner, x, y, _level(x, y, SOURCE, 45.0))
+    return planner
 
 
 def _distance_to_source(point: tuple[float, float] | None) -> float:
@@ -121,23 +129,10 @@ def test_bs_r_does_not_fit_places_too_close_together() -> None:
 def test_bs_r_fits_the_source_beside_a_decoy_it_has_marked() -> None:
     x, y = _places()
     x, y = np.append(x, [0.3, 0.25, 0.4]), np.append(y, [-0.65, -0.55, -0.6])
-    planner = registry.create("bs-r", algorithm_context(0, 7), {"min_samples": 0})
-    assert isinstance(planner, BayesSwarmRobust)
+    planner = _planner()
     direct = _level(x, y, SOURCE, 45.0)
     image = _level(x, y, REFLECTION, 36.0)  # 9 dB below the source
-    both = 10.0 * np.log10(10.0 ** (direct / 10.0) + 10.0 ** (image / 10.0))
-    for index, (px, py, level) in enumerate(zip(x, y, both, strict=True)):
-        n = 20
-        planner.tell(
-            index % 4,
-            Samples(
-                t=(index + 0.02 * np.arange(n)).astype(np.float64),
-                x=np.full(n, px),
-                y=np.full(n, py),
-                spl=np.full(n, level),
-                drive=np.zeros(n),
-            ),
-        )
+    _tell_places(planner, x, y, 10.0 * np.log10(10.0 ** (direct / 10.0) + 10.0 ** (image / 10.0)))
     assert planner._fitted_source() is None  # the places beside the reflection hear it
     # marked as _note_decoy marks it
     planner.decoys.append(REFLECTION)
