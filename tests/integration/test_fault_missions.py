@@ -15,11 +15,17 @@ from mcap.reader import make_reader
 
 from sim.harness.faultstudy import catch_up_s, forget_delays
 from sim.harness.runner import RunOutcome, RunSpec, run_mission
+from swarm_agent.config import load_mission
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "examples" / "paper.toml"
 LAB = ROOT / "examples" / "lab.toml"
 FORGET_WITHIN_S = 1.5  # the issue's bound on penalising a dead robot's plan
+# A peer's mission time is the tick it handles, up to lag_ticks behind the world's clock,
+# which stamps the fault: a peer may forget at a time up to that much before it (-0.02 s
+# seen once in 11 loaded runs).
+_SIM = load_mission(PAPER).sim
+FORGET_SKEW_S = _SIM.lag_ticks / _SIM.rate_hz
 
 
 def _run(
@@ -82,7 +88,7 @@ def test_a_killed_agent_stops_its_robot_and_the_swarm_still_finds_the_source(
     track = _track_after(outcome, 3, applied["applied_t"] + 0.2)
     assert len(track) > 5 and len(set(track)) == 1, track[:5]
     delays = forget_delays(result)  # one per peer that stopped counting robot 3's plan
-    assert len(delays) == 3 and all(0 <= d <= FORGET_WITHIN_S for d in delays), delays
+    assert len(delays) == 3 and all(-FORGET_SKEW_S <= d <= FORGET_WITHIN_S for d in delays), delays
 
 
 def test_a_stopped_agent_halts_its_robot_and_peers_stop_counting_its_plan(tmp_path: Path) -> None:
@@ -95,7 +101,7 @@ def test_a_stopped_agent_halts_its_robot_and_peers_stop_counting_its_plan(tmp_pa
     track = _track_after(outcome, 3, applied["applied_t"] + 0.6)
     assert len(track) > 5 and len(set(track)) == 1, track[:5]
     delays = forget_delays(result)  # one per peer that stopped counting robot 3's plan
-    assert len(delays) == 3 and all(0 <= d <= FORGET_WITHIN_S for d in delays), delays
+    assert len(delays) == 3 and all(-FORGET_SKEW_S <= d <= FORGET_WITHIN_S for d in delays), delays
 
 
 def test_lost_observations_are_filled_from_history_and_change_nothing(tmp_path: Path) -> None:
