@@ -25,8 +25,9 @@ and uses that:
   the data may be the flank of the true source (the field rises on beyond it): marked a
   decoy, it shut the source out of the argmax in the lab-like field;
 - when one point source explains what the swarm heard (``source_fit``: the law
-  ``L1 - 20 log10(r)`` fits the belief's cells within ``fit_rms_db``), the expected source
-  is where that source would be, not the GP's argmax, which never lies beyond the data.
+  ``L1 - 20 log10(r)`` fits the mean levels of 10 cm places beside the decoys within
+  ``fit_rms_db``), the expected source is where that source would be, not the GP's
+  argmax, which never lies beyond the data.
 
 Everything else is BS-P's.
 """
@@ -182,7 +183,7 @@ class BayesSwarmRobust(BayesSwarmP):
 
     def _fitted_source(self) -> Point | None:
         """The open grid point (every second one, minus decoys) where a point source fits
-        the belief's cells beside the decoys best, if the fit is within ``fit_rms_db``;
+        the places beside the decoys best, if the fit is within ``fit_rms_db``;
         None while the data are too few or too close together to place a source (the
         start's cluster of robots fits a source anywhere along the gradient)."""
         params = self.robust
