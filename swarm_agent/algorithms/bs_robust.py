@@ -187,7 +187,7 @@ class BayesSwarmRobust(BayesSwarmP):
         None while the data are too few or too close together to place a source (the
         start's cluster of robots fits a source anywhere along the gradient)."""
         params = self.robust
-        if params.fit_rms_db <= 0.0 or len(self.places) < params.fit_min_places:
+        if params.fit_rms_db <= 0.0:
             return None
         heard = self._heard_beside_decoys()
         if len(heard.levels) < params.fit_min_places:
