@@ -23,7 +23,7 @@ LAB = ROOT / "examples" / "lab.toml"
 FORGET_WITHIN_S = 1.5  # the bound on penalising a dead robot's plan
 # A peer's mission time is the tick it handles, up to lag_ticks behind the world's clock,
 # which stamps the fault: a peer may forget at a time up to that much before it (-0.02 s
-# seen once in 11 loaded runs).
+# seen once in 10 loaded runs of the two tests that check it).
 _SIM = load_mission(PAPER).sim
 FORGET_SKEW_S = _SIM.lag_ticks / _SIM.rate_hz
 
