@@ -20,7 +20,7 @@ from typing import NamedTuple
 import msgspec
 
 from swarm_agent.algorithms import registry
-from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm
+from swarm_agent.algorithms.base import Proposal, Samples, SearchAlgorithm, finite_point
 from swarm_agent.calibration import AmplitudeCalibration
 from swarm_agent.config import AgentSettings, Arena, MissionFile
 from swarm_agent.epuck import MAX_WHEEL_SPEED_MPS, wheel_speeds_mps
@@ -99,15 +99,6 @@ class AgentStats(msgspec.Struct, kw_only=True):
     supervisor_absent_s: float = 0.0
     # (robot, clock time, why) whenever a peer's plan stopped counting: it left, or hung.
     peers_forgotten: list[tuple[int, float, str]] = []
-
-
-def _finite_point(point: object) -> tuple[float, float] | None:
-    """A plugin's point as two finite floats, or None: it goes on the wire."""
-    try:
-        x, y = (float(v) for v in point)  # type: ignore[attr-defined]
-    except (TypeError, ValueError):
-        return None
-    return (x, y) if math.isfinite(x) and math.isfinite(y) else None
 
 
 def _wait_s(proposal: Proposal) -> float:
@@ -469,7 +460,7 @@ class AgentCore:
             ny=size,
             mean_db=[float(v) for v in found.mean_db.ravel()],
             std_db=[float(v) for v in found.std_db.ravel()],
-            expected_source=_finite_point(found.expected_source),
+            expected_source=finite_point(found.expected_source),
             samples=int(found.samples),
             algorithm=self.algorithm.name,
         )
@@ -504,7 +495,7 @@ class AgentCore:
         if not (math.isfinite(x) and math.isfinite(y)):
             x, y = self.pose.x if self.pose else 0.0, self.pose.y if self.pose else 0.0
         waypoint = self.arena.clamp(x, y, margin)
-        self.expected_source = _finite_point(proposal.expected_source)
+        self.expected_source = finite_point(proposal.expected_source)
         if self.pose is not None:
             distance = math.hypot(waypoint[0] - self.pose.x, waypoint[1] - self.pose.y)
         else:

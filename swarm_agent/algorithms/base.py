@@ -28,6 +28,7 @@ Writing a plugin:
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -41,6 +42,15 @@ from swarm_agent.protocol import ObsBatch
 
 FloatArray = NDArray[np.float64]
 Point = tuple[float, float]
+
+
+def finite_point(value: object) -> Point | None:
+    """A plugin's point as two finite floats, or None (anything else: it goes on the wire)."""
+    try:
+        x, y = (float(v) for v in value)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        return None
+    return (x, y) if math.isfinite(x) and math.isfinite(y) else None
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ from swarm_agent.algorithms.base import (
     Proposal,
     Samples,
     SearchAlgorithm,
+    finite_point,
 )
 from swarm_agent.config import MissionFile
 from swarm_agent.errors import ConfigError
@@ -137,14 +138,6 @@ def _call(report: CheckReport, what: str, call: Callable[..., Any], *args: Any) 
         raise _Broken from error
 
 
-def _finite_point(value: Any) -> bool:
-    try:
-        x, y = value
-        return math.isfinite(float(x)) and math.isfinite(float(y))
-    except (TypeError, ValueError):
-        return False
-
-
 def _broken(report: CheckReport, problem: str) -> _Broken:
     report.problems.append(problem)
     return _Broken()
@@ -155,7 +148,7 @@ def _checked(report: CheckReport, mission: _Mission, proposal: Any, decision: in
     where = f"ask #{decision}"
     if not isinstance(proposal, Proposal):
         raise _broken(report, f"{where} returned {type(proposal).__name__}, not a Proposal")
-    if not _finite_point(proposal.waypoint):
+    if finite_point(proposal.waypoint) is None:
         raise _broken(report, f"{where}: waypoint {proposal.waypoint!r} is not two finite numbers")
     x, y = (float(v) for v in proposal.waypoint)
     inside = 1e-9
@@ -169,7 +162,7 @@ def _checked(report: CheckReport, mission: _Mission, proposal: Any, decision: in
             "(use self.clip)",
         )
     source = proposal.expected_source
-    if source is not None and not _finite_point(source):
+    if source is not None and finite_point(source) is None:
         raise _broken(report, f"{where}: expected_source {source!r} is not two finite numbers")
     wait = proposal.wait_s
     if wait is not None and not (
