@@ -39,7 +39,7 @@ from swarm_agent.transport import (
     DEFAULT_NAMESPACE,
     add_zenoh_arguments,
     fast_publisher,
-    open_session,
+    opened_session,
     payload_handler,
     zenoh_config,
 )
@@ -137,8 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     keys = Keys(args.namespace or DEFAULT_NAMESPACE)
     stop = threading.Event()
     stop_on_signals(stop, log, "stopping the mirror")
-    session = open_session(zenoh_config(args))
-    try:
+    with opened_session(zenoh_config(args)) as session:
         mirror = Mirror(keys, session, ros_ns)
         subscriber = session.declare_subscriber(keys.everything, payload_handler(mirror.handle))
         log.info(
@@ -148,8 +147,6 @@ def main(argv: list[str] | None = None) -> int:
         wait_for_stop(stop)
         subscriber.undeclare()
         mirror.close()
-    finally:
-        session.close()
     total = sum(mirror.counts.values())
     log.info(
         "%d ROS 2 messages on %d topics, %d malformed messages dropped",
